@@ -1,0 +1,17 @@
+//! ferroflow's built-in nodes, one module per node family.
+
+use ferroflow_engine::node::Registry;
+
+pub mod lattice;
+
+/// A registry holding every built-in node type.
+pub fn registry() -> Registry {
+    let mut r = Registry::new();
+    register_all(&mut r);
+    r
+}
+
+/// Registers every built-in node type.
+pub fn register_all(r: &mut Registry) {
+    lattice::register(r);
+}

@@ -1,0 +1,163 @@
+//! `ferroflow bench`: fixed scenes, timed, with their accuracy figures.
+//!
+//! Each case lives in its own module and returns one or more [`BenchRecord`]s.
+//! `--json` prints an array of records: `case`, `particles`, `median_ms`,
+//! then the case's own figures (accuracy as plain fractions).
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use clap::Args;
+use serde::Serialize;
+
+/// Arguments of `ferroflow bench`.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Print JSON (an array of records) instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Run only the cases whose name contains NAME (repeatable).
+    #[arg(long, value_name = "NAME")]
+    pub case: Vec<String>,
+    /// Scale repetitions down for a quick look (fewer steps, fewer repeats).
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// One measured case.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRecord {
+    /// Case name (`sph/dam_break`).
+    pub case: String,
+    /// Particles in the scene.
+    pub particles: usize,
+    /// Median wall time per step or per call, ms.
+    pub median_ms: f64,
+    /// Further figures of the case (`density_error`, `rel_error`, `ns_per_particle_step`, ...).
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl BenchRecord {
+    /// A record with no extra figures.
+    pub fn new(case: &str, particles: usize, median_ms: f64) -> Self {
+        BenchRecord {
+            case: case.into(),
+            particles,
+            median_ms,
+            extra: Default::default(),
+        }
+    }
+    /// Adds a figure.
+    pub fn with(mut self, key: &str, value: impl Into<serde_json::Value>) -> Self {
+        self.extra.insert(key.into(), value.into());
+        self
+    }
+}
+
+/// Options every case sees.
+pub struct BenchOptions {
+    /// Fewer repetitions.
+    pub quick: bool,
+}
+
+/// A benchmark case: its name prefix and the function that measures it.
+pub struct Case {
+    /// Name, or name prefix of the records it returns (`sph/dam_break`).
+    pub name: &'static str,
+    /// Measures it.
+    pub run: fn(&BenchOptions) -> Result<Vec<BenchRecord>>,
+}
+
+/// Every case, in the order they run.
+fn cases() -> Vec<Case> {
+    vec![Case {
+        name: "engine/lattice_step",
+        run: engine_overhead,
+    }]
+}
+
+/// Median of wall times, ms.
+pub fn median_ms(mut samples: Vec<f64>) -> f64 {
+    samples.sort_by(|a, b| a.total_cmp(b));
+    if samples.is_empty() {
+        return f64::NAN;
+    }
+    let n = samples.len();
+    if n % 2 == 1 {
+        samples[n / 2]
+    } else {
+        0.5 * (samples[n / 2 - 1] + samples[n / 2])
+    }
+}
+
+/// Times `f` `reps` times, returning each wall time in ms.
+pub fn time_ms(reps: usize, mut f: impl FnMut()) -> Vec<f64> {
+    (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
+}
+
+/// The engine's own per-step overhead on a trivial graph.
+fn engine_overhead(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
+    use ferroflow_engine::prelude::*;
+    let registry = crate::run::registry();
+    let steps = if opts.quick { 200 } else { 2000 };
+    let yaml = format!(
+        "clock: {{dt: 0.001, steps: {steps}}}\nnodes:\n  - {{id: a, type: lattice, params: {{shape: box, max: [0.1, 0.1, 0.1], spacing: 0.01}}}}\n"
+    );
+    let graph =
+        load_graph_str(&yaml, "bench", &[], &registry).map_err(|d| anyhow::anyhow!("{d}"))?;
+    let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow::anyhow!("{d}"))?;
+    let t = Instant::now();
+    engine.run(steps, &mut [], &std::sync::atomic::AtomicBool::new(false))?;
+    let per = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
+    Ok(vec![BenchRecord::new("engine/lattice_step", 1000, per)])
+}
+
+pub fn bench(args: BenchArgs) -> Result<ExitCode> {
+    let opts = BenchOptions { quick: args.quick };
+    let selected: Vec<Case> = cases()
+        .into_iter()
+        .filter(|c| args.case.is_empty() || args.case.iter().any(|n| c.name.contains(n.as_str())))
+        .collect();
+    if selected.is_empty() {
+        let names: Vec<&str> = cases().iter().map(|c| c.name).collect();
+        bail!(
+            "no benchmark case matches {:?}; cases: {}",
+            args.case,
+            names.join(", ")
+        );
+    }
+    let mut records = Vec::new();
+    for c in selected {
+        if !args.json {
+            eprintln!("running {} ...", c.name);
+        }
+        records.extend((c.run)(&opts).map_err(|e| e.context(format!("benchmark {}", c.name)))?);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&records)?);
+    } else {
+        println!(
+            "{:<34} {:>10} {:>12}  figures",
+            "case", "particles", "median ms"
+        );
+        for r in &records {
+            let extra: Vec<String> = r.extra.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            println!(
+                "{:<34} {:>10} {:>12.3}  {}",
+                r.case,
+                r.particles,
+                r.median_ms,
+                extra.join(" ")
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,61 @@
+//! `ferroflow`: the command line. It only wires the crates together.
+
+mod bench;
+mod logging;
+mod run;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Visual simulation of magnetic fluids: run, validate and inspect YAML graphs.
+#[derive(Parser)]
+#[command(name = "ferroflow", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a graph: step it through time, write outputs under --out.
+    Run(run::RunArgs),
+    /// Check graphs without running them (exit 0 when all are valid, 1 otherwise).
+    Validate {
+        /// Graph files.
+        #[arg(required = true)]
+        graphs: Vec<PathBuf>,
+        /// Override a parameter: `node.param=value` (YAML value syntax).
+        #[arg(long = "set", value_name = "K=V")]
+        set: Vec<String>,
+    },
+    /// List the node types: ports, parameters, units and defaults.
+    Nodes {
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a JSON Schema of the graph format (for editors).
+    Schema,
+    /// Run the fixed benchmark scenes and print their timings.
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(args) => run::run(args),
+        Command::Validate { graphs, set } => run::validate(&graphs, &set),
+        Command::Nodes { json } => run::nodes(json),
+        Command::Schema => run::schema(),
+        Command::Bench(args) => bench::bench(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,291 @@
+//! `ferroflow run`, `validate`, `nodes` and `schema`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use ferroflow_engine::graph::{Graph, load_graph};
+use ferroflow_engine::node::Registry;
+use ferroflow_engine::run::{BoxError, Engine, Observer, RunReport};
+use ferroflow_engine::stream::Stream;
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Arguments of `ferroflow run`.
+#[derive(Args)]
+pub struct RunArgs {
+    /// The graph file.
+    pub graph: PathBuf,
+    /// Output directory (default `out/<graph file stem>/`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run this many steps instead of the graph's clock.
+    #[arg(long, conflicts_with = "duration")]
+    pub steps: Option<u64>,
+    /// Run this many simulated seconds instead of the graph's clock.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Override a parameter: `node.param=value` (YAML value syntax); repeatable.
+    #[arg(long = "set", value_name = "K=V")]
+    pub set: Vec<String>,
+    /// Write a Chrome/Perfetto trace (a span per node per step) to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub trace: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The registry of every node type the CLI knows.
+pub fn registry() -> Registry {
+    ferroflow_nodes::registry()
+}
+
+fn load(path: &Path, set: &[String], registry: &Registry) -> Result<Graph> {
+    load_graph(path, set, registry)
+        .map_err(|d| anyhow::anyhow!("{d}").context(format!("invalid graph {}", path.display())))
+}
+
+/// Default output directory: `out/<graph file stem>/`.
+pub fn default_out_dir(graph: &Path) -> PathBuf {
+    let stem = graph
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into());
+    PathBuf::from("out").join(stem)
+}
+
+/// Progress: step, simulation time, steps/s, ETA.
+struct Progress {
+    bar: ProgressBar,
+}
+
+impl Observer for Progress {
+    fn name(&self) -> &str {
+        "progress"
+    }
+    fn on_output(
+        &mut self,
+        _: &Graph,
+        _: usize,
+        _: usize,
+        _: u64,
+        _: f64,
+        _: &Arc<Stream>,
+    ) -> Result<(), BoxError> {
+        Ok(())
+    }
+    fn on_step_end(&mut self, step: u64, time: f64) -> Result<(), BoxError> {
+        self.bar.set_position(step + 1);
+        self.bar.set_message(format!("t = {time:.4} s"));
+        Ok(())
+    }
+}
+
+pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let _log = crate::logging::init(args.trace.as_deref());
+    let registry = registry();
+    let mut set = args.set.clone();
+    if let Some(n) = args.steps {
+        set.push(format!("clock.steps={n}"));
+    }
+    if let Some(d) = args.duration {
+        set.push(format!("clock.duration={d}"));
+    }
+    let mut graph = load(&args.graph, &set, &registry)?;
+    // --steps / --duration replace whichever the file gave.
+    if args.steps.is_some() {
+        graph.spec.clock.duration = None;
+    }
+    if args.duration.is_some() {
+        graph.spec.clock.steps = None;
+    }
+    let steps = graph.spec.clock.total_steps();
+    if steps == 0 {
+        bail!(
+            "{}: the clock gives no steps to run: set `clock.steps` or `clock.duration`, or pass --steps",
+            args.graph.display()
+        );
+    }
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&args.graph));
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    let mut engine = Engine::new(graph, &registry, Some(&out_dir)).map_err(|d| {
+        anyhow::anyhow!("{d}").context(format!("invalid graph {}", args.graph.display()))
+    })?;
+
+    let cancel = Arc::new(AtomicBool::new(false));
+    {
+        let c = cancel.clone();
+        let _ = ctrlc::set_handler(move || {
+            if c.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        });
+    }
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(steps)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} step {pos}/{len} {msg} [{bar:30}] {per_sec} ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let mut progress = Progress { bar };
+    let started = Instant::now();
+    let result = engine.run(steps, &mut [&mut progress], &cancel);
+    progress.bar.finish_and_clear();
+    let report = result.with_context(|| format!("run of {} stopped", args.graph.display()))?;
+    write_summary(&report, &out_dir)?;
+    print_summary(&report, started.elapsed().as_secs_f64());
+    if report.cancelled {
+        eprintln!(
+            "interrupted after step {}: outputs so far are in {}",
+            report.steps,
+            out_dir.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    eprintln!("outputs in {}", out_dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn write_summary(report: &RunReport, out_dir: &Path) -> Result<()> {
+    let path = out_dir.join("summary.json");
+    let text = serde_json::to_string_pretty(report)?;
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn print_summary(report: &RunReport, wall: f64) {
+    eprintln!(
+        "{} steps, {:.4} s simulated in {:.2} s ({:.1} steps/s)",
+        report.steps,
+        report.sim_time,
+        wall,
+        report.steps as f64 / wall.max(1e-9)
+    );
+    eprintln!(
+        "{:<20} {:<18} {:>8} {:>11} {:>11} {:>7}",
+        "node", "type", "calls", "total s", "mean ms", "share"
+    );
+    for n in &report.nodes {
+        eprintln!(
+            "{:<20} {:<18} {:>8} {:>11.3} {:>11.3} {:>6.1}%",
+            n.id,
+            n.node_type,
+            n.calls,
+            n.total_s,
+            n.mean_ms,
+            n.share * 100.0
+        );
+    }
+}
+
+pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
+    let registry = registry();
+    let mut ok = true;
+    for g in graphs {
+        let result = load_graph(g, set, &registry)
+            .and_then(|graph| graph.instantiate(&registry, None).map(|_| ()));
+        match result {
+            Ok(()) => println!("{}: ok", g.display()),
+            Err(d) => {
+                ok = false;
+                eprintln!("{d}");
+                eprintln!(
+                    "{}: {} error{}",
+                    g.display(),
+                    d.0.len(),
+                    if d.0.len() == 1 { "" } else { "s" }
+                );
+            }
+        }
+    }
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+pub fn nodes(json: bool) -> Result<ExitCode> {
+    let registry = registry();
+    let infos = registry.infos();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&infos)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    for info in infos {
+        println!("{}  ({})\n    {}", info.name, info.origin, info.doc);
+        for (what, ports) in [("input", &info.inputs), ("output", &info.outputs)] {
+            for p in ports {
+                let req = if what == "input" && !p.required {
+                    ", optional"
+                } else {
+                    ""
+                };
+                let multi = if p.multi { ", many" } else { "" };
+                let unit = if p.unit.is_empty() {
+                    String::new()
+                } else {
+                    format!(" [{}]", p.unit)
+                };
+                println!(
+                    "    {what:<6} {:<14} {}{req}{multi}{unit}: {}",
+                    p.name, p.ty, p.doc
+                );
+            }
+        }
+        for p in &info.params {
+            let unit = if p.unit.is_empty() {
+                String::new()
+            } else {
+                format!(" [{}]", p.unit)
+            };
+            let default = match (&p.default, p.required) {
+                (_, true) => "required".to_string(),
+                (Some(d), _) => format!("default {}", serde_json::to_string(d).unwrap_or_default()),
+                (None, _) => "optional".to_string(),
+            };
+            println!(
+                "    param  {:<14} {}{unit}, {default}: {}",
+                p.name,
+                type_word(&p.ty),
+                p.doc
+            );
+        }
+        println!();
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn type_word(t: &ferroflow_engine::params::ParamType) -> String {
+    use ferroflow_engine::params::ParamType::*;
+    match t {
+        Float => "float".into(),
+        Int => "int".into(),
+        Bool => "bool".into(),
+        Str => "string".into(),
+        Enum { choices } => choices.join("|"),
+        Vec3 => "vec3".into(),
+        List { item } => format!("list of {}", type_word(item)),
+        Struct { .. } => "struct".into(),
+    }
+}
+
+pub fn schema() -> Result<ExitCode> {
+    let registry = registry();
+    let s = ferroflow_engine::schema::graph_schema(&registry);
+    println!("{}", serde_json::to_string_pretty(&s)?);
+    Ok(ExitCode::SUCCESS)
+}

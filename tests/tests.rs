@@ -1,1 +1,7 @@
-mod x {}
+//! Integration tests over the public interfaces: the CLI, YAML graphs,
+//! recordings and plugins. One binary (`integration`) so they link once.
+//! Each area of the project adds a module here.
+
+mod support;
+
+mod cli;

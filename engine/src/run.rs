@@ -223,7 +223,8 @@ impl Engine {
                             conns
                                 .iter()
                                 .filter_map(|c| {
-                                    if c.prev { &prev } else { &latest }[c.node][c.port].clone()
+                                    let src = if c.prev { &prev } else { &latest };
+                                    src[c.node][c.port].clone()
                                 })
                                 .collect()
                         })

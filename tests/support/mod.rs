@@ -19,12 +19,19 @@ pub fn ferroflow() -> Command {
 
 /// Runs `ferroflow ARGS`, returning its output (never panics on failure).
 pub fn run_ff(args: &[&str]) -> Output {
-    ferroflow().args(args).output().expect("ferroflow binary runs")
+    ferroflow()
+        .args(args)
+        .output()
+        .expect("ferroflow binary runs")
 }
 
 /// stdout and stderr as one string, for assertions and failure messages.
 pub fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }
 
 /// A fresh temporary directory, removed when dropped.
@@ -43,15 +50,28 @@ pub fn python() -> PathBuf {
     let reqs = root().join("tests/python/requirements.txt");
     let stamp = venv.join("requirements.installed");
     std::fs::create_dir_all(root().join("target")).expect("target dir");
-    let lock = std::fs::File::create(root().join("target").join("test-venv.lock")).expect("lock file");
+    let lock =
+        std::fs::File::create(root().join("target").join("test-venv.lock")).expect("lock file");
     lock.lock().expect("lock test venv");
     let wanted = std::fs::read_to_string(&reqs).expect("tests/python/requirements.txt");
     let have = std::fs::read_to_string(&stamp).unwrap_or_default();
     if !py.exists() || have != wanted {
         let base = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
-        check(Command::new(&base).args(["-m", "venv"]).arg(&venv), "create the test virtualenv");
         check(
-            Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"]).arg(&reqs),
+            Command::new(&base).args(["-m", "venv"]).arg(&venv),
+            "create the test virtualenv",
+        );
+        check(
+            Command::new(&py)
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "--quiet",
+                    "--disable-pip-version-check",
+                    "-r",
+                ])
+                .arg(&reqs),
             "install the Python test readers (tests/python/requirements.txt) from PyPI",
         );
         std::fs::write(&stamp, wanted).expect("write venv stamp");

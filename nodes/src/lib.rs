@@ -2,7 +2,9 @@
 
 use ferroflow_engine::node::Registry;
 
+pub mod export;
 pub mod lattice;
+pub mod surface;
 
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
@@ -14,4 +16,6 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    surface::register(r);
+    export::register(r);
 }

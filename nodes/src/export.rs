@@ -1,0 +1,2 @@
+//! `export_mesh`: writes each mesh it receives as a numbered file.
+pub fn register(_r: &mut ferroflow_engine::node::Registry) {}

@@ -13,7 +13,7 @@
 use glam::{Mat3, Vec3};
 use rayon::prelude::*;
 
-use super::neighbors::CellList;
+use super::neighbors::{Candidates, CellList};
 
 /// σ of the poly6 profile: ∫_{unit ball} σ (1 − q²)³ dV = 1.
 pub const POLY6_NORM: f32 = 315.0 / (64.0 * std::f32::consts::PI);
@@ -88,7 +88,7 @@ pub fn quad_form(m: &[f32; 6], d: Vec3) -> f32 {
 #[inline]
 fn weight(d2: f32, inv_r: f32) -> f32 {
     let q = d2.sqrt() * inv_r;
-    if q < 1.0 { 1.0 - q * q * q } else { 0.0 }
+    (1.0 - q * q * q).max(0.0)
 }
 
 /// Per-component covariance of a full neighbourhood at uniform density under
@@ -113,10 +113,7 @@ pub fn build_kernels(positions: &[Vec3], p: &KernelParams) -> Vec<Kernel> {
     let r2 = p.r * p.r;
     let full = full_weight_sum(p.r, p.volume);
     let iso = isotropic_kernel(p.h, p.volume);
-    let stats: Vec<Neighbourhood> = positions
-        .par_iter()
-        .map(|&xi| neighbourhood(&cells, positions, xi, r2, inv_r))
-        .collect();
+    let stats: Vec<Neighbourhood> = cells.map(positions, |xi, c| neighbourhood(xi, c, r2, inv_r));
     // Eq. 6: x̄_i = (1 − λ) x_i + λ x^w_i (for the isotropic mode: x_i).
     let lambda = if p.anisotropic { p.lambda } else { 0.0 };
     let mut centers: Vec<Vec3> = positions
@@ -127,10 +124,10 @@ pub fn build_kernels(positions: &[Vec3], p: &KernelParams) -> Vec<Kernel> {
     if p.anisotropic && p.inflation > 0.0 {
         // Taubin's second step on the smoothed centres: x̄ ← x̄ − μ (x̄^w − x̄).
         let cells = CellList::new(&centers, p.r);
-        centers = centers
-            .par_iter()
-            .map(|&c| c - p.inflation * neighbourhood(&cells, &centers, c, r2, inv_r).mean)
-            .collect();
+        let offsets = cells.map(&centers, |x, c| mean_offset(x, c, inv_r));
+        for (c, o) in centers.iter_mut().zip(offsets) {
+            *c -= p.inflation * o;
+        }
     }
     stats
         .par_iter()
@@ -183,48 +180,86 @@ struct Neighbourhood {
     covariance: Mat3,
 }
 
-fn neighbourhood(
-    cells: &CellList,
-    positions: &[Vec3],
-    xi: Vec3,
-    r2: f32,
-    inv_r: f32,
-) -> Neighbourhood {
-    // d = x_j − x_i, relative for precision.
-    let mut sw = 0.0f32;
-    let mut swd = Vec3::ZERO;
-    let mut sdd = [0.0f32; 6];
-    let mut count = 0usize;
-    cells.for_each_near(positions, xi, |_, xj| {
-        let d = xj - xi;
-        let d2 = d.length_squared();
-        if d2 < r2 {
-            let w = weight(d2, inv_r);
-            count += 1;
-            sw += w;
-            swd += w * d;
-            sdd[0] += w * d.x * d.x;
-            sdd[1] += w * d.x * d.y;
-            sdd[2] += w * d.x * d.z;
-            sdd[3] += w * d.y * d.y;
-            sdd[4] += w * d.y * d.z;
-            sdd[5] += w * d.z * d.z;
+/// Lanes of the neighbour loops: sums are kept per lane (eight partial sums
+/// in a fixed order, added at the end) so the compiler can vectorize them
+/// without reassociating floating-point additions.
+const LANES: usize = 8;
+
+/// Calls `f(lane, candidate)` for every candidate, lane = index mod LANES,
+/// in whole chunks first (fixed-size, so bounds checks vanish).
+#[inline(always)]
+fn for_lanes(c: &Candidates, f: &mut impl FnMut(usize, (f32, f32, f32))) {
+    let xs = c.x.chunks_exact(LANES);
+    let ys = c.y.chunks_exact(LANES);
+    let zs = c.z.chunks_exact(LANES);
+    let (rx, ry, rz) = (xs.remainder(), ys.remainder(), zs.remainder());
+    for ((x, y), z) in xs.zip(ys).zip(zs) {
+        let (x, y, z): (&[f32; LANES], &[f32; LANES], &[f32; LANES]) = (
+            x.try_into().unwrap(),
+            y.try_into().unwrap(),
+            z.try_into().unwrap(),
+        );
+        for l in 0..LANES {
+            f(l, (x[l], y[l], z[l]));
         }
-    });
-    // sw ≥ 1: the particle itself is its own neighbour.
-    let inv = 1.0 / sw.max(1e-30);
-    let mean = swd * inv;
+    }
+    for l in 0..rx.len() {
+        f(l, (rx[l], ry[l], rz[l]));
+    }
+}
+
+fn neighbourhood(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32) -> Neighbourhood {
+    // d = x_j − x_i, relative for precision; candidates beyond r get w = 0.
+    // acc: Σw, Σw d (3), Σw d dᵀ (6), count.
+    let mut acc = [[0.0f32; LANES]; 11];
+    let mut lane = |l: usize, (x, y, z): (f32, f32, f32)| {
+        let (dx, dy, dz) = (x - xi.x, y - xi.y, z - xi.z);
+        let d2 = dx * dx + dy * dy + dz * dz;
+        let w = weight(d2, inv_r);
+        acc[0][l] += w;
+        acc[1][l] += w * dx;
+        acc[2][l] += w * dy;
+        acc[3][l] += w * dz;
+        acc[4][l] += w * dx * dx;
+        acc[5][l] += w * dx * dy;
+        acc[6][l] += w * dx * dz;
+        acc[7][l] += w * dy * dy;
+        acc[8][l] += w * dy * dz;
+        acc[9][l] += w * dz * dz;
+        acc[10][l] += if d2 < r2 { 1.0 } else { 0.0 };
+    };
+    for_lanes(c, &mut lane);
+    let t: [f32; 11] = std::array::from_fn(|k| acc[k].iter().sum());
+    // Σw ≥ 1: the particle itself is its own neighbour.
+    let inv = 1.0 / t[0].max(1e-30);
+    let mean = Vec3::new(t[1], t[2], t[3]) * inv;
     let covariance = Mat3::from_cols(
-        Vec3::new(sdd[0], sdd[1], sdd[2]) * inv - mean * mean.x,
-        Vec3::new(sdd[1], sdd[3], sdd[4]) * inv - mean * mean.y,
-        Vec3::new(sdd[2], sdd[4], sdd[5]) * inv - mean * mean.z,
+        Vec3::new(t[4], t[5], t[6]) * inv - mean * mean.x,
+        Vec3::new(t[5], t[7], t[8]) * inv - mean * mean.y,
+        Vec3::new(t[6], t[8], t[9]) * inv - mean * mean.z,
     );
     Neighbourhood {
-        sw,
-        count,
+        sw: t[0],
+        count: t[10] as usize,
         mean,
         covariance,
     }
+}
+
+/// x^w_i − x_i alone (Eq. 10), for the inflation step.
+fn mean_offset(xi: Vec3, c: &Candidates, inv_r: f32) -> Vec3 {
+    let mut acc = [[0.0f32; LANES]; 4];
+    let mut lane = |l: usize, (x, y, z): (f32, f32, f32)| {
+        let (dx, dy, dz) = (x - xi.x, y - xi.y, z - xi.z);
+        let w = weight(dx * dx + dy * dy + dz * dz, inv_r);
+        acc[0][l] += w;
+        acc[1][l] += w * dx;
+        acc[2][l] += w * dy;
+        acc[3][l] += w * dz;
+    };
+    for_lanes(c, &mut lane);
+    let t: [f32; 4] = std::array::from_fn(|k| acc[k].iter().sum());
+    Vec3::new(t[1], t[2], t[3]) / t[0].max(1e-30)
 }
 
 /// A sphere of support radius `h` carrying `volume`.

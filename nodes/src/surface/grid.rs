@@ -15,12 +15,11 @@
 //! reaches past its own support), so any block where the field changes
 //! from inside to outside is a band block.
 
-use std::collections::HashMap;
-
 use glam::{IVec3, Vec3};
 use rayon::prelude::*;
 
 use super::anisotropy::Kernel;
+use super::neighbors::CellMap;
 
 /// Vertices per block edge.
 pub const BLOCK: i32 = 8;
@@ -47,7 +46,7 @@ pub struct DensityGrid {
     pub keys: Vec<IVec3>,
     /// Field of each block in `keys`.
     pub fields: Vec<BlockField>,
-    index: HashMap<IVec3, u32>,
+    index: CellMap<u32>,
 }
 
 fn pack(b: IVec3) -> u64 {
@@ -244,11 +243,8 @@ fn splat(k: &Kernel, base: IVec3, cell: f32, inv_cell: f32, values: &mut [f32]) 
             let row = ((y - base.y) as usize + b * (z - base.z) as usize) * b;
             for x in lo.x..=hi.x {
                 let dx = x as f32 * cell - k.center.x;
-                let q2 = m[0] * dx * dx + c1 * dx + c0;
-                if q2 < 1.0 {
-                    let t = 1.0 - q2;
-                    values[row + (x - base.x) as usize] += k.amp * t * t * t;
-                }
+                let t = (1.0 - (m[0] * dx * dx + c1 * dx + c0)).max(0.0);
+                values[row + (x - base.x) as usize] += k.amp * t * t * t;
             }
         }
     }

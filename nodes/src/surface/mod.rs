@@ -20,6 +20,7 @@ pub mod anisotropy;
 pub mod grid;
 pub mod marching;
 pub mod neighbors;
+pub mod scenes;
 
 use anisotropy::KernelParams;
 

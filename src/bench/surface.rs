@@ -1,0 +1,52 @@
+//! `surface/...`: surface reconstruction of 40,960 particles with the
+//! default parameters (anisotropic kernels, grid cell half the particle
+//! spacing): a resting layer, and a dam-break frame. The dam-break frame is
+//! synthesized (Ritter's dam-break profile, jitter and droplets, fixed seed;
+//! see `ferroflow_nodes::surface::scenes`), not taken from an SPH run.
+
+use anyhow::{Result, anyhow};
+use ferroflow_nodes::surface::{self, SurfaceParams, scenes};
+
+use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+
+const N: usize = 40_960;
+const SPACING: f32 = 0.0025;
+
+/// Times the reconstruction of the two scenes, anisotropic and isotropic.
+pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
+    let reps = if opts.quick { 2 } else { 7 };
+    let scenes = [
+        ("surface/resting_layer", scenes::resting_layer(SPACING)),
+        ("surface/dam_break", scenes::dam_break_frame(N, SPACING)),
+    ];
+    let mut out = Vec::new();
+    for (name, particles) in &scenes {
+        for anisotropic in [true, false] {
+            let params = SurfaceParams {
+                anisotropic,
+                ..Default::default()
+            };
+            let mut result = None;
+            // One untimed call warms caches and the thread pool.
+            let samples = time_ms(reps + 1, || {
+                result = Some(surface::reconstruct(particles, &params));
+            });
+            let (mesh, stats) = result.expect("ran").map_err(|e| anyhow!("{name}: {e}"))?;
+            let case = if anisotropic {
+                name.to_string()
+            } else {
+                format!("{name}_isotropic")
+            };
+            out.push(
+                BenchRecord::new(&case, particles.len(), median_ms(samples[1..].to_vec()))
+                    .with("triangles", mesh.triangles.len())
+                    .with("vertices", mesh.vertices.len())
+                    .with("surface_particles", stats.surface_particles)
+                    .with("blocks", stats.blocks)
+                    .with("band_blocks", stats.band_blocks)
+                    .with("cell_size_spacings", params.cell_size as f64),
+            );
+        }
+    }
+    Ok(out)
+}

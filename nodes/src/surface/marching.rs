@@ -47,13 +47,45 @@ fn edge_between(a: usize, b: usize) -> usize {
         .expect("corners share an edge")
 }
 
-/// The triangles of each of the 256 cases, as cube edge indices.
-pub fn case_table() -> &'static [Vec<[u8; 3]>; 256] {
-    static TABLE: OnceLock<[Vec<[u8; 3]>; 256]> = OnceLock::new();
-    TABLE.get_or_init(|| std::array::from_fn(case_triangles))
+/// One closed polygon of a case: the crossing edges it visits, in order
+/// (counter-clockwise seen from outside the fluid).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Polygon {
+    /// Cube edge indices.
+    pub edges: Vec<u8>,
+    /// Triangulate around an added centre vertex instead of a fan: set when
+    /// two non-consecutive vertices lie on one cube face (a polygon through an
+    /// ambiguous face twice), where a fan diagonal could coincide with the
+    /// neighbouring cube's and make an edge with four triangles.
+    pub centre: bool,
 }
 
-fn case_triangles(mask: usize) -> Vec<[u8; 3]> {
+impl Polygon {
+    /// Triangles as polygon-local vertex positions; index `edges.len()` is the centre.
+    pub fn triangles(&self) -> Vec<[usize; 3]> {
+        let n = self.edges.len();
+        if self.centre {
+            (0..n).map(|i| [n, i, (i + 1) % n]).collect()
+        } else {
+            (1..n - 1).map(|i| [0, i, i + 1]).collect()
+        }
+    }
+}
+
+/// The polygons of each of the 256 cases.
+pub fn case_table() -> &'static [Vec<Polygon>; 256] {
+    static TABLE: OnceLock<[Vec<Polygon>; 256]> = OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(case_polygons))
+}
+
+/// The faces (axis, side) a cube edge lies on.
+fn faces_of_edge(e: usize) -> [(usize, usize); 2] {
+    let (c, axis) = edges()[e];
+    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+    [(u, (c >> u) & 1), (v, (c >> v) & 1)]
+}
+
+fn case_polygons(mask: usize) -> Vec<Polygon> {
     let inside = |c: usize| mask & (1 << c) != 0;
     // next[e] = the crossing edge that follows e on its polygon.
     let mut next = [usize::MAX; 12];
@@ -83,7 +115,7 @@ fn case_triangles(mask: usize) -> Vec<[u8; 3]> {
         }
     }
     let mut seen = [false; 12];
-    let mut tris = Vec::new();
+    let mut polys = Vec::new();
     for start in 0..12 {
         if next[start] == usize::MAX || seen[start] {
             continue;
@@ -96,14 +128,28 @@ fn case_triangles(mask: usize) -> Vec<[u8; 3]> {
             e = next[e];
         }
         // The walk runs counter-clockwise seen from outside the fluid.
-        for i in 1..poly.len() - 1 {
-            tris.push([poly[0], poly[i], poly[i + 1]]);
-        }
+        let n = poly.len();
+        let centre = (0..n).any(|i| {
+            (i + 2..n).any(|j| {
+                (j + 1) % n != i && {
+                    let (a, b) = (
+                        faces_of_edge(poly[i] as usize),
+                        faces_of_edge(poly[j] as usize),
+                    );
+                    a.iter().any(|f| b.contains(f))
+                }
+            })
+        });
+        polys.push(Polygon {
+            edges: poly,
+            centre,
+        });
     }
-    tris
+    polys
 }
 
-/// Key of the grid edge from vertex `v` along `axis` (20 bits per coordinate).
+/// Key of the grid edge from vertex `v` along `axis` (20 bits per coordinate;
+/// axis 3 and the top two bits name polygon centres).
 fn edge_key(v: IVec3, axis: usize) -> u64 {
     const OFF: i64 = 1 << 19;
     (((v.z as i64 + OFF) as u64) << 42)
@@ -147,20 +193,31 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
                         if mask == 0 || mask == 255 {
                             continue;
                         }
-                        for t in &table[mask] {
-                            let mut tri = [0u64; 3];
-                            for (slot, &e) in tri.iter_mut().zip(t.iter()) {
+                        let g0 = base + o;
+                        for (pi, poly) in table[mask].iter().enumerate() {
+                            let mut keys = [0u64; 13];
+                            let mut centre = Vec3::ZERO;
+                            for (slot, &e) in poly.edges.iter().enumerate() {
                                 let (c, axis) = cube_edges[e as usize];
                                 let (va, vb) = (cv[c], cv[c | (1 << axis)]);
                                 let s = ((iso - va) / (vb - va)).clamp(1e-4, 1.0 - 1e-4);
-                                let g = base + o + corner(c);
+                                let g = g0 + corner(c);
                                 let k = edge_key(g, axis);
                                 let mut p = g.as_vec3();
                                 p[axis] += s;
-                                *slot = k;
+                                keys[slot] = k;
+                                centre += p;
                                 verts.push((k, p * cell));
                             }
-                            tris.push(tri);
+                            let n = poly.edges.len();
+                            if poly.centre {
+                                // Axis 3 and the polygon's number: a key no edge has.
+                                keys[n] = edge_key(g0, 3) | ((pi as u64) << 62);
+                                verts.push((keys[n], centre / n as f32 * cell));
+                            }
+                            for t in poly.triangles() {
+                                tris.push(t.map(|i| keys[i]));
+                            }
                         }
                     }
                 }
@@ -195,6 +252,66 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
     }
 }
 
+/// Removes the connected pieces of `mesh` that enclose less than
+/// `min_volume` (m³, by absolute signed volume): specks and sub-particle
+/// bubbles where the kernel sum dips just across the iso level around a
+/// grid vertex (at sharp edges and corners of the particle set). Keeps the
+/// order of what remains; normals are kept as they were.
+pub fn drop_small_pieces(mesh: Mesh, min_volume: f64) -> Mesh {
+    if mesh.triangles.is_empty() || min_volume <= 0.0 {
+        return mesh;
+    }
+    let n = mesh.vertices.len();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut i: u32) -> u32 {
+        while p[i as usize] != i {
+            p[i as usize] = p[p[i as usize] as usize];
+            i = p[i as usize];
+        }
+        i
+    }
+    for t in &mesh.triangles {
+        let a = find(&mut parent, t[0]);
+        for &v in &t[1..] {
+            let b = find(&mut parent, v);
+            if a != b {
+                parent[b as usize] = a;
+            }
+        }
+    }
+    let roots: Vec<u32> = (0..n as u32).map(|v| find(&mut parent, v)).collect();
+    // Signed volume per piece, about the piece's first vertex (for precision).
+    let mut vol = vec![0.0f64; n];
+    for t in &mesh.triangles {
+        let r = roots[t[0] as usize] as usize;
+        let o = mesh.vertices[r].as_dvec3();
+        let [a, b, c] = t.map(|i| mesh.vertices[i as usize].as_dvec3() - o);
+        vol[r] += a.dot(b.cross(c)) / 6.0;
+    }
+    let keep = |v: u32| vol[roots[v as usize] as usize].abs() >= min_volume;
+    if (0..n as u32).all(keep) {
+        return mesh;
+    }
+    let mut remap = vec![u32::MAX; n];
+    let mut out = Mesh::default();
+    for v in 0..n as u32 {
+        if keep(v) {
+            remap[v as usize] = out.vertices.len() as u32;
+            out.vertices.push(mesh.vertices[v as usize]);
+            if let Some(&nrm) = mesh.normals.get(v as usize) {
+                out.normals.push(nrm);
+            }
+        }
+    }
+    out.triangles = mesh
+        .triangles
+        .iter()
+        .filter(|t| keep(t[0]))
+        .map(|t| t.map(|i| remap[i as usize]))
+        .collect();
+    out
+}
+
 /// Area-weighted vertex normals (unit; +z where a vertex's triangles have no area).
 pub fn vertex_normals(vertices: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
     let mut acc = vec![Vec3::ZERO; vertices.len()];
@@ -226,15 +343,16 @@ mod tests {
             p
         };
         for mask in 1..255usize {
-            let tris = &case_table()[mask];
-            assert!(!tris.is_empty(), "case {mask} has no triangles");
-            let area: Vec3 = tris
-                .iter()
-                .map(|t| {
-                    let [a, b, c] = t.map(mid);
-                    (b - a).cross(c - a)
-                })
-                .sum();
+            let polys = &case_table()[mask];
+            assert!(!polys.is_empty(), "case {mask} has no polygons");
+            let mut area = Vec3::ZERO;
+            for poly in polys {
+                let mut pts: Vec<Vec3> = poly.edges.iter().map(|&k| mid(k)).collect();
+                pts.push(pts.iter().sum::<Vec3>() / pts.len() as f32);
+                for [a, b, c] in poly.triangles() {
+                    area += (pts[b] - pts[a]).cross(pts[c] - pts[a]);
+                }
+            }
             let centroid = |inside: bool| {
                 let cs: Vec<Vec3> = (0..8)
                     .filter(|&c| (mask & (1 << c) != 0) == inside)

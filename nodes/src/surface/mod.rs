@@ -52,6 +52,8 @@ pub struct SurfaceParams {
     pub n_eps: usize,
     /// Iso level of φ (volume fraction; default 0.5).
     pub iso_level: f32,
+    /// Pieces enclosing less than this, × particle volume, are dropped (default 0.25).
+    pub min_piece_volume: f32,
 }
 
 impl Default for SurfaceParams {
@@ -68,6 +70,7 @@ impl Default for SurfaceParams {
             k_n: 0.5,
             n_eps: 25,
             iso_level: 0.5,
+            min_piece_volume: 0.25,
         }
     }
 }
@@ -116,6 +119,10 @@ pub fn reconstruct(
     let kernels = anisotropy::build_kernels(&particles.positions, &kp);
     let grid = grid::DensityGrid::build(&kernels, p.cell_size * s, INTERIOR_VALUE)?;
     let mesh = marching::triangulate(&grid, p.iso_level);
+    let mesh = marching::drop_small_pieces(
+        mesh,
+        p.min_piece_volume as f64 * particles.particle_volume() as f64,
+    );
     let stats = SurfaceStats {
         surface_particles: kernels.iter().filter(|k| k.near_surface).count(),
         blocks: grid.keys.len(),
@@ -146,6 +153,7 @@ impl Node for SurfaceNode {
             k_n: f("k_n"),
             n_eps: self.n_eps,
             iso_level: f("iso_level"),
+            min_piece_volume: f("min_piece_volume"),
         };
         let particles = ctx.particles("particles").ok_or_else(|| NodeError::Input {
             port: "particles".into(),
@@ -180,7 +188,8 @@ pub fn register(r: &mut Registry) {
     .param(ParamSpec::float("k_s", "", d.k_s as f64, "k_s: covariance scale relative to a full neighbourhood's, so 1 gives interior kernels of radius h (Eq. 15; the paper's 1400 is in its units)").positive())
     .param(ParamSpec::float("k_n", "", d.k_n as f64, "k_n: kernel scale, × h, of particles with at most N_ε neighbours (Eq. 15)").positive())
     .param(ParamSpec::int("n_eps", "", d.n_eps as i64, "N_ε: particles with at most this many neighbours within r get the small k_n kernel").min(0.0).constant())
-    .param(ParamSpec::float("iso_level", "", d.iso_level as f64, "level of the density field φ (volume fraction, 1 inside at rest) taken as the surface").greater_than(0.0).max(0.95));
+    .param(ParamSpec::float("iso_level", "", d.iso_level as f64, "level of the density field φ (volume fraction, 1 inside at rest) taken as the surface").greater_than(0.0).max(0.95))
+    .param(ParamSpec::float("min_piece_volume", "", d.min_piece_volume as f64, "pieces of the mesh enclosing less than this, × particle volume, are dropped (specks and sub-particle bubbles at sharp corners); 0 keeps all").min(0.0));
     r.register_fn(info, |p, _ctx| {
         Ok(Box::new(SurfaceNode {
             anisotropic: p.str("mode") == "anisotropic",

@@ -183,64 +183,107 @@ struct Neighbourhood {
 /// Lanes of the neighbour loops: sums are kept per lane (eight partial sums
 /// in a fixed order, added at the end) so the compiler can vectorize them
 /// without reassociating floating-point additions.
-const LANES: usize = 8;
+const LANES: usize = super::neighbors::PAD_TO;
 
-/// Calls `f(lane, candidate)` for every candidate, lane = index mod LANES,
-/// in whole chunks first (fixed-size, so bounds checks vanish).
+/// Per-lane partial sums of one neighbourhood pass.
+#[derive(Default)]
+struct Sums {
+    w: [f32; LANES],
+    wx: [f32; LANES],
+    wy: [f32; LANES],
+    wz: [f32; LANES],
+    wxx: [f32; LANES],
+    wxy: [f32; LANES],
+    wxz: [f32; LANES],
+    wyy: [f32; LANES],
+    wyz: [f32; LANES],
+    wzz: [f32; LANES],
+    count: [f32; LANES],
+}
+
+/// Adds LANES candidates (absolute coordinates; the particle at `xi`) to the sums;
+/// `full` adds the covariance and count.
 #[inline(always)]
-fn for_lanes(c: &Candidates, f: &mut impl FnMut(usize, (f32, f32, f32))) {
-    let xs = c.x.chunks_exact(LANES);
-    let ys = c.y.chunks_exact(LANES);
-    let zs = c.z.chunks_exact(LANES);
-    let (rx, ry, rz) = (xs.remainder(), ys.remainder(), zs.remainder());
-    for ((x, y), z) in xs.zip(ys).zip(zs) {
-        let (x, y, z): (&[f32; LANES], &[f32; LANES], &[f32; LANES]) = (
-            x.try_into().unwrap(),
-            y.try_into().unwrap(),
-            z.try_into().unwrap(),
-        );
-        for l in 0..LANES {
-            f(l, (x[l], y[l], z[l]));
-        }
+fn add_lanes(
+    s: &mut Sums,
+    xi: Vec3,
+    cx: &[f32],
+    cy: &[f32],
+    cz: &[f32],
+    r2: f32,
+    inv_r: f32,
+    full: bool,
+) {
+    let (cx, cy, cz): (&[f32; LANES], &[f32; LANES], &[f32; LANES]) = (
+        cx.try_into().unwrap(),
+        cy.try_into().unwrap(),
+        cz.try_into().unwrap(),
+    );
+    let mut x = [0.0f32; LANES];
+    let mut y = [0.0f32; LANES];
+    let mut z = [0.0f32; LANES];
+    let mut w = [0.0f32; LANES];
+    let mut inside = [0.0f32; LANES];
+    for l in 0..LANES {
+        x[l] = cx[l] - xi.x;
+        y[l] = cy[l] - xi.y;
+        z[l] = cz[l] - xi.z;
+        let d2 = x[l] * x[l] + y[l] * y[l] + z[l] * z[l];
+        w[l] = weight(d2, inv_r);
+        inside[l] = if d2 < r2 { 1.0 } else { 0.0 };
     }
-    for l in 0..rx.len() {
-        f(l, (rx[l], ry[l], rz[l]));
+    for l in 0..LANES {
+        s.w[l] += w[l];
+        s.wx[l] += w[l] * x[l];
+        s.wy[l] += w[l] * y[l];
+        s.wz[l] += w[l] * z[l];
+    }
+    if full {
+        for l in 0..LANES {
+            s.wxx[l] += w[l] * x[l] * x[l];
+            s.wxy[l] += w[l] * x[l] * y[l];
+            s.wxz[l] += w[l] * x[l] * z[l];
+            s.wyy[l] += w[l] * y[l] * y[l];
+            s.wyz[l] += w[l] * y[l] * z[l];
+            s.wzz[l] += w[l] * z[l] * z[l];
+            s.count[l] += inside[l];
+        }
     }
 }
 
+/// Runs the (padded) candidates through `add_lanes`, LANES at a time.
+fn gather_sums(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32, full: bool) -> Sums {
+    let mut s = Sums::default();
+    for ((x, y), z) in
+        c.x.chunks_exact(LANES)
+            .zip(c.y.chunks_exact(LANES))
+            .zip(c.z.chunks_exact(LANES))
+    {
+        add_lanes(&mut s, xi, x, y, z, r2, inv_r, full);
+    }
+    s
+}
+
+fn total(a: &[f32; LANES]) -> f32 {
+    a.iter().sum()
+}
+
 fn neighbourhood(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32) -> Neighbourhood {
-    // d = x_j − x_i, relative for precision; candidates beyond r get w = 0.
-    // acc: Σw, Σw d (3), Σw d dᵀ (6), count.
-    let mut acc = [[0.0f32; LANES]; 11];
-    let mut lane = |l: usize, (x, y, z): (f32, f32, f32)| {
-        let (dx, dy, dz) = (x - xi.x, y - xi.y, z - xi.z);
-        let d2 = dx * dx + dy * dy + dz * dz;
-        let w = weight(d2, inv_r);
-        acc[0][l] += w;
-        acc[1][l] += w * dx;
-        acc[2][l] += w * dy;
-        acc[3][l] += w * dz;
-        acc[4][l] += w * dx * dx;
-        acc[5][l] += w * dx * dy;
-        acc[6][l] += w * dx * dz;
-        acc[7][l] += w * dy * dy;
-        acc[8][l] += w * dy * dz;
-        acc[9][l] += w * dz * dz;
-        acc[10][l] += if d2 < r2 { 1.0 } else { 0.0 };
-    };
-    for_lanes(c, &mut lane);
-    let t: [f32; 11] = std::array::from_fn(|k| acc[k].iter().sum());
+    let s = gather_sums(xi, c, r2, inv_r, true);
     // Σw ≥ 1: the particle itself is its own neighbour.
-    let inv = 1.0 / t[0].max(1e-30);
-    let mean = Vec3::new(t[1], t[2], t[3]) * inv;
+    let sw = total(&s.w);
+    let inv = 1.0 / sw.max(1e-30);
+    let mean = Vec3::new(total(&s.wx), total(&s.wy), total(&s.wz)) * inv;
+    let (xx, xy, xz) = (total(&s.wxx), total(&s.wxy), total(&s.wxz));
+    let (yy, yz, zz) = (total(&s.wyy), total(&s.wyz), total(&s.wzz));
     let covariance = Mat3::from_cols(
-        Vec3::new(t[4], t[5], t[6]) * inv - mean * mean.x,
-        Vec3::new(t[5], t[7], t[8]) * inv - mean * mean.y,
-        Vec3::new(t[6], t[8], t[9]) * inv - mean * mean.z,
+        Vec3::new(xx, xy, xz) * inv - mean * mean.x,
+        Vec3::new(xy, yy, yz) * inv - mean * mean.y,
+        Vec3::new(xz, yz, zz) * inv - mean * mean.z,
     );
     Neighbourhood {
-        sw: t[0],
-        count: t[10] as usize,
+        sw,
+        count: total(&s.count) as usize,
         mean,
         covariance,
     }
@@ -248,18 +291,8 @@ fn neighbourhood(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32) -> Neighbourhood
 
 /// x^w_i − x_i alone (Eq. 10), for the inflation step.
 fn mean_offset(xi: Vec3, c: &Candidates, inv_r: f32) -> Vec3 {
-    let mut acc = [[0.0f32; LANES]; 4];
-    let mut lane = |l: usize, (x, y, z): (f32, f32, f32)| {
-        let (dx, dy, dz) = (x - xi.x, y - xi.y, z - xi.z);
-        let w = weight(dx * dx + dy * dy + dz * dz, inv_r);
-        acc[0][l] += w;
-        acc[1][l] += w * dx;
-        acc[2][l] += w * dy;
-        acc[3][l] += w * dz;
-    };
-    for_lanes(c, &mut lane);
-    let t: [f32; 4] = std::array::from_fn(|k| acc[k].iter().sum());
-    Vec3::new(t[1], t[2], t[3]) / t[0].max(1e-30)
+    let s = gather_sums(xi, c, 1.0 / (inv_r * inv_r), inv_r, false);
+    Vec3::new(total(&s.wx), total(&s.wy), total(&s.wz)) / total(&s.w).max(1e-30)
 }
 
 /// A sphere of support radius `h` carrying `volume`.

@@ -35,7 +35,14 @@ impl Hasher for CellHasher {
 /// Hash map keyed by cell or block coordinates.
 pub type CellMap<V> = HashMap<IVec3, V, BuildHasherDefault<CellHasher>>;
 
-/// Candidate neighbours of one cell's particles, as flat coordinate arrays.
+/// Candidate arrays have a multiple of this many entries.
+pub const PAD_TO: usize = 8;
+/// Coordinate of padding candidates, m: far enough to weigh nothing, small
+/// enough that its square stays finite in f32 (so 0 × it is 0, not NaN).
+pub const FAR: f32 = 1e15;
+
+/// Candidate neighbours of one cell's particles, as flat coordinate arrays
+/// padded with far points to a multiple of [`PAD_TO`].
 pub struct Candidates {
     /// x coordinates, m.
     pub x: Vec<f32>,
@@ -117,6 +124,12 @@ impl CellList {
                             }
                         }
                     }
+                }
+                // Pad to whole chunks of PAD_TO with far points (weight 0).
+                while cand.x.len() % PAD_TO != 0 {
+                    cand.x.push(FAR);
+                    cand.y.push(FAR);
+                    cand.z.push(FAR);
                 }
                 self.order[a as usize..b as usize]
                     .iter()

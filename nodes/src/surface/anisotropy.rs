@@ -356,7 +356,9 @@ pub fn symmetric_eigen(m: Mat3) -> ([f32; 3], Mat3) {
     for _sweep in 0..12 {
         let off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
         let diag = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2];
-        if off <= 1e-24 * diag.max(1e-300) {
+        // Off-diagonal below 1e-6 of the diagonal in magnitude: far below f32's
+        // use of the result.
+        if off <= 1e-12 * diag.max(1e-300) {
             break;
         }
         for &(p, q) in &[(0usize, 1usize), (0, 2), (1, 2)] {

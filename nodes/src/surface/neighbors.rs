@@ -1,6 +1,7 @@
 //! Fixed-radius neighbourhoods of every particle, cell by cell: particles are
-//! bucketed into cells of half the radius; for each cell the particles of the
-//! 5³ cells around it are gathered once into flat arrays, and every particle
+//! bucketed into cells of half the radius; for each cell the particles
+//! of the cells that can hold a point within the radius of it (the 5³
+//! around it) are gathered once into flat arrays, and every particle
 //! of the cell runs over those arrays (a tight loop the compiler vectorizes,
 //! instead of a hash lookup per particle and cell).
 
@@ -52,7 +53,10 @@ pub struct Candidates {
     pub z: Vec<f32>,
 }
 
-/// Particles bucketed into cubic cells of edge `radius / 2`.
+/// Cells per radius.
+const SPLIT: i32 = 2;
+
+/// Particles bucketed into cubic cells of edge `radius / SPLIT`.
 pub struct CellList {
     inv_cell: f32,
     /// Particle indices ordered by cell.
@@ -60,12 +64,15 @@ pub struct CellList {
     /// Non-empty cells in order, with their range in `order`.
     cells: Vec<(IVec3, u32, u32)>,
     index: CellMap<u32>,
+    /// Offsets of the cells that can hold a point within the radius of some
+    /// point of the centre cell, in a fixed order.
+    offsets: Vec<IVec3>,
 }
 
 impl CellList {
     /// Buckets `positions` for queries of radius `radius`.
     pub fn new(positions: &[Vec3], radius: f32) -> Self {
-        let inv_cell = 2.0 / radius;
+        let inv_cell = SPLIT as f32 / radius;
         let mut keyed: Vec<(IVec3, u32)> = positions
             .iter()
             .enumerate()
@@ -85,7 +92,22 @@ impl CellList {
             .enumerate()
             .map(|(n, c)| (c.0, n as u32))
             .collect();
+        // Closest points of the centre cell and a cell at offset o are
+        // max(|o| − 1, 0) cells apart per axis.
+        let mut offsets = Vec::new();
+        for dz in -SPLIT..=SPLIT {
+            for dy in -SPLIT..=SPLIT {
+                for dx in -SPLIT..=SPLIT {
+                    let o = IVec3::new(dx, dy, dz);
+                    let gap = (o.abs() - IVec3::ONE).max(IVec3::ZERO);
+                    if gap.length_squared() < SPLIT * SPLIT {
+                        offsets.push(o);
+                    }
+                }
+            }
+        }
         CellList {
+            offsets,
             inv_cell,
             order: keyed.into_iter().map(|(_, i)| i).collect(),
             cells,
@@ -110,18 +132,14 @@ impl CellList {
                     y: Vec::new(),
                     z: Vec::new(),
                 };
-                for dz in -2..=2 {
-                    for dy in -2..=2 {
-                        for dx in -2..=2 {
-                            if let Some(&n) = self.index.get(&(key + IVec3::new(dx, dy, dz))) {
-                                let (_, s, e) = self.cells[n as usize];
-                                for &j in &self.order[s as usize..e as usize] {
-                                    let p = positions[j as usize];
-                                    cand.x.push(p.x);
-                                    cand.y.push(p.y);
-                                    cand.z.push(p.z);
-                                }
-                            }
+                for &o in &self.offsets {
+                    if let Some(&n) = self.index.get(&(key + o)) {
+                        let (_, s, e) = self.cells[n as usize];
+                        for &j in &self.order[s as usize..e as usize] {
+                            let p = positions[j as usize];
+                            cand.x.push(p.x);
+                            cand.y.push(p.y);
+                            cand.z.push(p.z);
                         }
                     }
                 }

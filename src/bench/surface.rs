@@ -3,6 +3,9 @@
 //! spacing): a resting layer, and a dam-break frame. The dam-break frame is
 //! synthesized (Ritter's dam-break profile, jitter and droplets, fixed seed;
 //! see `ferroflow_nodes::surface::scenes`), not taken from an SPH run.
+//! Figures: `triangles`, `vertices`, `surface_particles`, `blocks`,
+//! `band_blocks` (blocks whose field was evaluated), and `cpu_ms`, the
+//! process CPU time per call summed over threads (robust to a busy machine).
 
 use anyhow::{Result, anyhow};
 use ferroflow_nodes::surface::{self, SurfaceParams, scenes};
@@ -26,11 +29,15 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
                 anisotropic,
                 ..Default::default()
             };
-            let mut result = None;
             // One untimed call warms caches and the thread pool.
-            let samples = time_ms(reps + 1, || {
+            let mut result = Some(surface::reconstruct(particles, &params));
+            let cpu0 = process_cpu_ms();
+            let samples = time_ms(reps, || {
                 result = Some(surface::reconstruct(particles, &params));
             });
+            let cpu = process_cpu_ms()
+                .zip(cpu0)
+                .map(|(b, a)| (b - a) / reps as f64);
             let (mesh, stats) = result.expect("ran").map_err(|e| anyhow!("{name}: {e}"))?;
             let case = if anisotropic {
                 name.to_string()
@@ -38,15 +45,26 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
                 format!("{name}_isotropic")
             };
             out.push(
-                BenchRecord::new(&case, particles.len(), median_ms(samples[1..].to_vec()))
+                BenchRecord::new(&case, particles.len(), median_ms(samples))
                     .with("triangles", mesh.triangles.len())
                     .with("vertices", mesh.vertices.len())
                     .with("surface_particles", stats.surface_particles)
                     .with("blocks", stats.blocks)
                     .with("band_blocks", stats.band_blocks)
-                    .with("cell_size_spacings", params.cell_size as f64),
+                    .with("cell_size_spacings", params.cell_size as f64)
+                    .with("cpu_ms", cpu.unwrap_or(f64::NAN)),
             );
         }
     }
     Ok(out)
+}
+
+/// CPU time of this process so far (all threads), ms, where the OS tells it
+/// (Linux `/proc/self/stat`). Shows the work apart from waiting for a core
+/// when the machine is shared.
+fn process_cpu_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let fields: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks * 10.0) // USER_HZ is 100 on Linux
 }

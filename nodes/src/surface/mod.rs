@@ -104,6 +104,12 @@ pub fn reconstruct(
             "particle spacing must be a positive length, got {s} m"
         ));
     }
+    if let Some(i) = particles.positions.iter().position(|p| !p.is_finite()) {
+        return Err(format!(
+            "particle {i} has a non-finite position {}",
+            particles.positions[i]
+        ));
+    }
     let kp = KernelParams {
         anisotropic: p.anisotropic,
         h: p.kernel_radius * s,
@@ -179,7 +185,7 @@ pub fn register(r: &mut Registry) {
     .input(PortSpec::new("particles", StreamType::Particles, "the fluid particles"))
     .output(PortSpec::new("mesh", StreamType::Mesh, "closed surface mesh, counter-clockwise seen from outside, unit vertex normals pointing out").unit("m"))
     .param(ParamSpec::choice("mode", &["anisotropic", "isotropic"], "anisotropic", "anisotropic: Yu & Turk kernels; isotropic: spheres of radius kernel_radius at the particles (for comparison)").constant())
-    .param(ParamSpec::float("cell_size", "", d.cell_size as f64, "grid cell edge, × particle spacing").positive().max(4.0))
+    .param(ParamSpec::float("cell_size", "", d.cell_size as f64, "grid cell edge, × particle spacing").min(0.1).max(4.0))
     .param(ParamSpec::float("kernel_radius", "", d.kernel_radius as f64, "support radius h of the isotropic kernel, × particle spacing").greater_than(0.5).max(8.0))
     .param(ParamSpec::float("neighborhood_radius", "", d.neighborhood_radius as f64, "radius r of the neighbourhood for smoothing and PCA (Yu & Turk: r = 2h), × particle spacing").greater_than(1.0).max(8.0))
     .param(ParamSpec::float("smoothing", "", d.smoothing as f64, "λ of the Laplacian smoothing of kernel centres (Yu & Turk Eq. 6): 0 none, 1 centres at the neighbourhood mean").min(0.0).max(1.0))

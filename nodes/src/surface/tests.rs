@@ -101,6 +101,24 @@ fn empty_particles_give_empty_mesh() {
 }
 
 #[test]
+fn non_finite_position_is_refused_with_its_index() {
+    let e = reconstruct(
+        &particles(vec![Vec3::ZERO, Vec3::new(0.0, f32::NAN, 0.0)], 0.01),
+        &SurfaceParams::default(),
+    );
+    assert!(e.unwrap_err().contains("particle 1"));
+}
+
+#[test]
+fn far_apart_particles_are_refused_not_allocated() {
+    let e = reconstruct(
+        &particles(vec![Vec3::ZERO, Vec3::new(1e6, 0.0, 0.0)], 0.001),
+        &SurfaceParams::default(),
+    );
+    assert!(e.unwrap_err().contains("beyond the surface grid"));
+}
+
+#[test]
 fn bad_spacing_is_refused_with_a_message() {
     let e = reconstruct(&particles(vec![Vec3::ZERO], 0.0), &SurfaceParams::default());
     assert!(e.unwrap_err().contains("spacing"));

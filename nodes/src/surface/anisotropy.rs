@@ -252,7 +252,28 @@ fn add_lanes(
 }
 
 /// Runs the (padded) candidates through `add_lanes`, LANES at a time.
+/// The candidate loop, compiled twice: for the baseline CPU, and with AVX2
+/// (8 lanes in one register) used when the CPU has it. No fused multiply-add
+/// is used, so both give the same sums.
 fn gather_sums(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32, full: bool) -> Sums {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { gather_sums_avx2(xi, c, r2, inv_r, full) };
+        }
+    }
+    gather_sums_portable(xi, c, r2, inv_r, full)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gather_sums_avx2(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32, full: bool) -> Sums {
+    gather_sums_portable(xi, c, r2, inv_r, full)
+}
+
+#[inline(always)]
+fn gather_sums_portable(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32, full: bool) -> Sums {
     let mut s = Sums::default();
     for ((x, y), z) in
         c.x.chunks_exact(LANES)

@@ -439,6 +439,27 @@ mod tests {
         assert!(axes.z_axis.dot(r.z_axis).abs() > 0.9999);
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_and_portable_neighbour_sums_are_identical() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut j = crate::surface::scenes::Jitter::new(1);
+        let n = 8 * 40;
+        let c = Candidates {
+            x: (0..n).map(|_| j.next() * 0.03).collect(),
+            y: (0..n).map(|_| j.next() * 0.03).collect(),
+            z: (0..n).map(|_| j.next() * 0.03).collect(),
+        };
+        let xi = Vec3::new(0.001, -0.002, 0.003);
+        // SAFETY: AVX2 is present, checked above.
+        let a = unsafe { gather_sums_avx2(xi, &c, 4e-4, 50.0, true) };
+        let b = gather_sums_portable(xi, &c, 4e-4, 50.0, true);
+        assert!(a.w == b.w && a.wxx == b.wxx && a.wyz == b.wyz && a.count == b.count);
+        assert!(a.w.iter().sum::<f32>() > 1.0);
+    }
+
     #[test]
     fn kernel_integrates_to_particle_volume() {
         let axes = Mat3::from_rotation_z(0.4);

@@ -6,8 +6,8 @@
 //! (the poly6 profile, no square root; σ = 315/(64π) makes it integrate to 1
 //! over the unit ball) evaluated at `q = ‖G (x − x̄)‖`, and carries the rest
 //! volume `V = spacing³` of its particle:
-//! `φ(x) = Σ_j V det(G_j) P(‖G_j (x − x̄_j)‖²)` (Yu & Turk Eq. 1 with
-//! `m/ρ = V`). Inside a fluid at rest φ ≈ 1; the surface is the level set
+//! `φ(x) = Σ_j V det(G_j) P(‖G_j (x − x̄_j)‖²)` (Yu & Turk's implicit
+//! function with `m/ρ = V`). Inside a fluid at rest φ ≈ 1; the surface is the level set
 //! `φ = iso_level` (0.5 by default).
 
 use glam::{Mat3, Vec3};
@@ -84,7 +84,8 @@ pub fn quad_form(m: &[f32; 6], d: Vec3) -> f32 {
         + 2.0 * (m[1] * d.x * d.y + m[2] * d.x * d.z + m[4] * d.y * d.z)
 }
 
-/// Yu & Turk's weight `w(d) = 1 − (d/r)³` on `d < r` (their Eq. 11).
+/// Yu & Turk's weight `w(d) = 1 − (d/r)³` on `d < r` (their isotropic
+/// weighting function for smoothing and PCA).
 #[inline]
 fn weight(d2: f32, inv_r: f32) -> f32 {
     let q = d2.sqrt() * inv_r;
@@ -114,7 +115,7 @@ pub fn build_kernels(positions: &[Vec3], p: &KernelParams) -> Vec<Kernel> {
     let full = full_weight_sum(p.r, p.volume);
     let iso = isotropic_kernel(p.h, p.volume);
     let stats: Vec<Neighbourhood> = cells.map(positions, |xi, c| neighbourhood(xi, c, r2, inv_r));
-    // Eq. 6: x̄_i = (1 − λ) x_i + λ x^w_i (for the isotropic mode: x_i).
+    // Yu & Turk's smoothing step: x̄_i = (1 − λ) x_i + λ x^w_i (for the isotropic mode: x_i).
     let lambda = if p.anisotropic { p.lambda } else { 0.0 };
     let mut centers: Vec<Vec3> = positions
         .iter()
@@ -143,7 +144,7 @@ pub fn build_kernels(positions: &[Vec3], p: &KernelParams) -> Vec<Kernel> {
                 };
             }
             if st.count <= p.n_eps {
-                // Too few neighbours for a meaningful PCA: a small sphere (Eq. 15, k_n I).
+                // Too few neighbours for a meaningful PCA: a small sphere (Σ̃ = k_n I).
                 return Kernel {
                     center,
                     near_surface: true,
@@ -151,7 +152,7 @@ pub fn build_kernels(positions: &[Vec3], p: &KernelParams) -> Vec<Kernel> {
                 };
             }
             let (sigma, axes) = symmetric_eigen(st.covariance);
-            // Eq. 15: clamp the smaller axes to at least σ1/k_r, scale by k_s
+            // Yu & Turk's clamping: the smaller axes at least σ1/k_r, all scaled by k_s
             // (normalized by a full neighbourhood's covariance, see FULL_COVARIANCE).
             let s1 = sigma[0].max(1e-12);
             let scale = p.k_s / (FULL_COVARIANCE * r2);
@@ -160,7 +161,7 @@ pub fn build_kernels(positions: &[Vec3], p: &KernelParams) -> Vec<Kernel> {
                 sigma[1].max(s1 / p.k_r) * scale,
                 sigma[2].max(s1 / p.k_r) * scale,
             ];
-            // G = h⁻¹ R Σ̃⁻¹ Rᵀ (Eq. 15): the kernel's semi-axis along
+            // G = h⁻¹ R Σ̃⁻¹ Rᵀ (Yu & Turk): the kernel's semi-axis along
             // principal axis k is h·Σ̃_k.
             let ax = [p.h * st[0], p.h * st[1], p.h * st[2]];
             anisotropic_kernel(center, axes, ax, p.volume, near_surface)
@@ -174,9 +175,9 @@ struct Neighbourhood {
     sw: f32,
     /// Neighbours within r (the particle itself included).
     count: usize,
-    /// x^w_i − x_i (Eq. 10).
+    /// x^w_i − x_i (the weighted mean, relative).
     mean: Vec3,
-    /// Weighted covariance about the weighted mean (Eq. 9), m².
+    /// Weighted covariance about the weighted mean (Yu & Turk's C_i), m².
     covariance: Mat3,
 }
 
@@ -310,7 +311,7 @@ fn neighbourhood(xi: Vec3, c: &Candidates, r2: f32, inv_r: f32) -> Neighbourhood
     }
 }
 
-/// x^w_i − x_i alone (Eq. 10), for the inflation step.
+/// x^w_i − x_i alone, for the inflation step.
 fn mean_offset(xi: Vec3, c: &Candidates, inv_r: f32) -> Vec3 {
     let s = gather_sums(xi, c, 1.0 / (inv_r * inv_r), inv_r, false);
     Vec3::new(total(&s.wx), total(&s.wy), total(&s.wz)) / total(&s.w).max(1e-30)

@@ -3,5 +3,8 @@
 //! Each area of the project adds a module here.
 
 mod support;
+mod test_nodes;
 
 mod cli;
+mod scheduler;
+mod validation;

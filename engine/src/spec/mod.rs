@@ -1008,3 +1008,61 @@ mod tests {
         assert!(e.contains("no node `b`"), "{e}");
     }
 }
+
+#[cfg(test)]
+mod prop {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn yamlish() -> impl Strategy<Value = String> {
+        let atom = prop_oneof![
+            Just("clock".to_string()),
+            Just("nodes".to_string()),
+            Just("id".to_string()),
+            Just("type".to_string()),
+            Just("inputs".to_string()),
+            Just("params".to_string()),
+            Just("every".to_string()),
+            Just("keys".to_string()),
+            Just("a/b@prev".to_string()),
+            Just("1/30s".to_string()),
+            "[a-z]{1,6}",
+            "-?[0-9]{1,4}(\\.[0-9]{1,3})?",
+        ];
+        let punct = prop_oneof![
+            Just(": ".to_string()),
+            Just("\n".to_string()),
+            Just("\n  ".to_string()),
+            Just("\n  - ".to_string()),
+            Just("- ".to_string()),
+            Just("{".to_string()),
+            Just("}".to_string()),
+            Just("[".to_string()),
+            Just("]".to_string()),
+            Just(", ".to_string()),
+            Just("&x ".to_string()),
+            Just("*x".to_string()),
+            Just("\"".to_string()),
+        ];
+        proptest::collection::vec(prop_oneof![atom, punct], 0..60).prop_map(|v| v.concat())
+    }
+
+    proptest! {
+        #[test]
+        fn parser_never_panics_on_arbitrary_text(s in "\\PC{0,200}") {
+            let _ = parse_graph(&s, "fuzz.yaml", &[]);
+        }
+
+        #[test]
+        fn parser_never_panics_on_yaml_like_text(s in yamlish()) {
+            let _ = parse_graph(&s, "fuzz.yaml", &[]);
+            let _ = SourceMap::build(&s);
+        }
+
+        #[test]
+        fn overrides_never_panic(o in "[a-z.0-9=\\[\\], ]{0,30}") {
+            let mut v: Value = serde_yaml::from_str("clock: {dt: 1}\nnodes:\n  - {id: a, type: t, params: {m: [1, {x: 2}]}}").unwrap();
+            let _ = apply_override(&mut v, &o);
+        }
+    }
+}

@@ -29,12 +29,18 @@ enum Command {
         /// Override a parameter: `node.param=value` (YAML value syntax).
         #[arg(long = "set", value_name = "K=V")]
         set: Vec<String>,
+        /// Load node types from a plugin library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugin: Vec<PathBuf>,
     },
     /// List the node types: ports, parameters, units and defaults.
     Nodes {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Also list the node types of a plugin library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugin: Vec<PathBuf>,
     },
     /// Print a JSON Schema of the graph format (for editors).
     Schema,
@@ -46,8 +52,12 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run::run(args),
-        Command::Validate { graphs, set } => run::validate(&graphs, &set),
-        Command::Nodes { json } => run::nodes(json),
+        Command::Validate {
+            graphs,
+            set,
+            plugin,
+        } => run::validate(&graphs, &set, &plugin),
+        Command::Nodes { json, plugin } => run::nodes(json, &plugin),
         Command::Schema => run::schema(),
         Command::Bench(args) => bench::bench(args),
     };

@@ -37,11 +37,21 @@ pub struct RunArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Load node types from a plugin library (repeatable).
+    #[arg(long = "plugin", value_name = "PATH")]
+    pub plugins: Vec<PathBuf>,
 }
 
 /// The registry of every node type the CLI knows.
 pub fn registry() -> Registry {
     ferroflow_nodes::registry()
+}
+
+/// The built-in node types plus those of the `--plugin` libraries.
+pub fn registry_with_plugins(plugins: &[PathBuf]) -> Result<Registry> {
+    let mut r = registry();
+    ferroflow_engine::plugin::load_into(plugins, &mut r).context("cannot load --plugin")?;
+    Ok(r)
 }
 
 fn load(path: &Path, set: &[String], registry: &Registry) -> Result<Graph> {
@@ -87,7 +97,7 @@ impl Observer for Progress {
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let _log = crate::logging::init(args.trace.as_deref());
-    let registry = registry();
+    let registry = registry_with_plugins(&args.plugins)?;
     let mut set = args.set.clone();
     if let Some(n) = args.steps {
         set.push(format!("clock.steps={n}"));
@@ -191,8 +201,8 @@ fn print_summary(report: &RunReport, wall: f64) {
     }
 }
 
-pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
-    let registry = registry();
+pub fn validate(graphs: &[PathBuf], set: &[String], plugins: &[PathBuf]) -> Result<ExitCode> {
+    let registry = registry_with_plugins(plugins)?;
     let mut ok = true;
     for g in graphs {
         let result = load_graph(g, set, &registry)
@@ -218,8 +228,8 @@ pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
     })
 }
 
-pub fn nodes(json: bool) -> Result<ExitCode> {
-    let registry = registry();
+pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
+    let registry = registry_with_plugins(plugins)?;
     let infos = registry.infos();
     if json {
         println!("{}", serde_json::to_string_pretty(&infos)?);

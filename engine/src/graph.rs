@@ -10,6 +10,7 @@ use petgraph::graph::{DiGraph, NodeIndex};
 
 use crate::node::{BuildContext, Node, NodeError, NodeTypeInfo, Registry};
 use crate::params::{ParamSet, validate_params};
+use crate::plugin::{PluginIdentity, PluginTypes, load_graph_plugins};
 use crate::spec::{
     Diagnostic, Diagnostics, Every, GraphSpec, NodeId, RecordSpec, YamlPath, closest, did_you_mean,
     read_graph_file,
@@ -57,6 +58,11 @@ pub struct Graph {
     pub levels: Vec<Vec<usize>>,
     /// Directory of the graph file (relative paths resolve here).
     pub graph_dir: PathBuf,
+    /// Identities of the plugins this graph loads (`plugins:`) or whose node
+    /// types it uses: name, version, file and hash, for recording metadata.
+    pub plugins: Vec<PluginIdentity>,
+    /// Node types of the graph's own `plugins:`.
+    pub(crate) plugin_types: PluginTypes,
 }
 
 /// Reads, parses and validates a graph file with `--set` overrides.
@@ -90,7 +96,19 @@ fn finish_validation(
     let Some(spec) = spec else {
         return Err(Diagnostics(std::mem::take(diags)));
     };
-    let graph = validate(spec, registry, diags, graph_dir);
+    // Plugin node types are registered before validation, like built-ins.
+    let (registry, plugin_types, mut plugins) =
+        load_graph_plugins(registry, &spec, &graph_dir, diags);
+    let mut graph = validate(spec, &registry, diags, graph_dir);
+    for n in &graph.nodes {
+        if let Some(id) = registry.get(&n.info.name).and_then(|f| f.plugin()) {
+            if !plugins.iter().any(|p| p.blake3 == id.blake3) {
+                plugins.push(id.clone());
+            }
+        }
+    }
+    graph.plugins = plugins;
+    graph.plugin_types = plugin_types;
     if diags.is_empty() {
         Ok(graph)
     } else {
@@ -353,6 +371,8 @@ fn validate(
         levels: if diags.is_empty() { levels } else { Vec::new() },
         spec,
         graph_dir,
+        plugins: Vec::new(),
+        plugin_types: PluginTypes::default(),
     }
 }
 
@@ -404,7 +424,11 @@ impl Graph {
         let mut built = Vec::new();
         let src = &self.spec.source;
         for n in &self.nodes {
-            let Some(factory) = registry.get(&n.info.name) else {
+            let factory = self
+                .plugin_types
+                .get(&n.info.name)
+                .or_else(|| registry.get(&n.info.name));
+            let Some(factory) = factory else {
                 diags.push(src.at(
                     &n.path.key("type"),
                     format!("node `{}`: type `{}` is not registered", n.id, n.info.name),

@@ -37,6 +37,7 @@
 pub mod graph;
 pub mod node;
 pub mod params;
+pub mod plugin;
 pub mod run;
 pub mod schema;
 pub mod spec;

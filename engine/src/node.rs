@@ -4,14 +4,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::params::{ParamSet, ParamSpec};
 use crate::spec::YamlPath;
 use crate::stream::{Stream, StreamType};
 
 /// Declaration of one port.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PortSpec {
     /// Port name (`particles`).
     pub name: String,
@@ -60,7 +60,7 @@ impl PortSpec {
 }
 
 /// Everything the engine knows about a node type before building one.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NodeTypeInfo {
     /// Type name used in graphs (`sph`).
     pub name: String,
@@ -334,6 +334,10 @@ pub trait NodeFactory: Send + Sync {
     /// Builds a node from validated parameters; refuses values it cannot use
     /// with [`NodeError::Param`].
     fn build(&self, params: &ParamSet, ctx: &BuildContext) -> Result<Box<dyn Node>, NodeError>;
+    /// The plugin library this type comes from, if any (none for built-ins).
+    fn plugin(&self) -> Option<&crate::plugin::PluginIdentity> {
+        None
+    }
 }
 
 /// A [`NodeFactory`] from a declaration and a constructor function.

@@ -8,13 +8,13 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use glam::DVec3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_yaml::Value;
 
 use crate::spec::{Seg, YamlPath, did_you_mean};
 
 /// The type of a parameter.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum ParamType {
     /// A real number (may be keyframed).
@@ -60,7 +60,7 @@ impl ParamType {
 }
 
 /// Declaration of one parameter: name, type, unit, default, range and doc.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ParamSpec {
     /// Name as written in YAML.
     pub name: String,

@@ -6,5 +6,6 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod plugins;
 mod scheduler;
 mod validation;

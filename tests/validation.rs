@@ -108,6 +108,8 @@ fn valid_fixtures_and_every_shipped_graph_validate() {
         .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
         .collect();
     assert!(!shipped.is_empty());
+    // graphs/electromagnet.yaml loads the example plugin from target/release.
+    crate::plugins::release();
     files.extend(shipped);
     for f in files {
         if let Err(d) = validate(&f, &reg) {

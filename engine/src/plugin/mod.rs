@@ -13,6 +13,7 @@
 pub mod abi;
 mod graph;
 mod host;
+mod views;
 
 use std::collections::BTreeMap;
 use std::fmt;

@@ -1,0 +1,393 @@
+//! Plugins end to end: the example and fixture plugins are built as real
+//! shared libraries (cargo, from within the test) and loaded by the CLI and
+//! the engine: the electromagnet's field against the solenoid formula, an
+//! ABI mismatch refused, a panic turned into a clean error, a missing file
+//! reported by `validate`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use ferroflow_engine::graph::{Graph, load_graph_str};
+use ferroflow_engine::prelude::*;
+use ferroflow_engine::run::BoxError;
+
+use crate::support::*;
+
+/// The plugin libraries the tests load.
+pub struct Built {
+    /// The example: `electromagnet`.
+    pub electromagnet: PathBuf,
+    /// Fixture: `panicker`, which panics at a chosen step.
+    pub panicking: PathBuf,
+    /// Fixture: a header claiming the next ABI version.
+    pub future_abi: PathBuf,
+}
+
+const PACKAGES: [&str; 3] = [
+    "ferroflow-electromagnet",
+    "ferroflow-fixture-panicking",
+    "ferroflow-fixture-future-abi",
+];
+
+fn library(dir: &Path, crate_name: &str) -> PathBuf {
+    dir.join(format!(
+        "{}{crate_name}{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    ))
+}
+
+/// Builds the plugin crates once per profile with the cargo running the
+/// tests, into the target directory of this test binary.
+fn build(profile: &str) -> Built {
+    let exe = std::env::current_exe().expect("test binary path");
+    // target/<profile>/deps/integration-<hash>
+    let target = exe
+        .parent()
+        .and_then(Path::parent)
+        .and_then(Path::parent)
+        .expect("test binary lives in target/<profile>/deps")
+        .to_path_buf();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(root())
+        .args(["build", "--quiet", "--profile", profile, "--target-dir"])
+        .arg(&target);
+    for p in PACKAGES {
+        cmd.args(["-p", p]);
+    }
+    let o = cmd.output().expect("cargo runs");
+    assert!(
+        o.status.success(),
+        "building the plugins failed:\n{}",
+        text(&o)
+    );
+    let dir = target.join(if profile == "dev" { "debug" } else { profile });
+    let b = Built {
+        electromagnet: library(&dir, "ferroflow_electromagnet"),
+        panicking: library(&dir, "ferroflow_fixture_panicking"),
+        future_abi: library(&dir, "ferroflow_fixture_future_abi"),
+    };
+    for p in [&b.electromagnet, &b.panicking, &b.future_abi] {
+        assert!(p.exists(), "cargo built no {}", p.display());
+    }
+    b
+}
+
+/// The plugins, built in the profile of this test binary.
+pub fn built() -> &'static Built {
+    static B: OnceLock<Built> = OnceLock::new();
+    B.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test binary path");
+        let profile = exe
+            .parent()
+            .and_then(Path::parent)
+            .and_then(Path::file_name)
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "debug".into());
+        if profile == "release" {
+            release().clone_paths()
+        } else {
+            build(if profile == "debug" { "dev" } else { &profile })
+        }
+    })
+}
+
+/// The plugins built with `--release`: `graphs/electromagnet.yaml` names
+/// `target/release/`, as a user following the README has it.
+pub fn release() -> &'static Built {
+    static B: OnceLock<Built> = OnceLock::new();
+    B.get_or_init(|| build("release"))
+}
+
+impl Built {
+    fn clone_paths(&self) -> Built {
+        Built {
+            electromagnet: self.electromagnet.clone(),
+            panicking: self.panicking.clone(),
+            future_abi: self.future_abi.clone(),
+        }
+    }
+}
+
+fn write_graph(dir: &Path, name: &str, yaml: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, yaml).unwrap();
+    p
+}
+
+fn coil_graph(plugin: &Path, extra: &str) -> String {
+    format!(
+        "clock: {{ dt: 0.01, steps: 4 }}\n\
+         plugins: [{plugin}]\n\
+         nodes:\n\
+         \x20 - id: column\n\
+         \x20   type: lattice\n\
+         \x20   params: {{ shape: box, min: [-0.0005, -0.0005, -0.02], max: [0.0005, 0.0005, 0.02], spacing: 0.001 }}\n\
+         \x20 - id: coil\n\
+         \x20   type: electromagnet\n\
+         \x20   params:\n\
+         \x20     turns: 200\n\
+         \x20     radius: 0.02\n\
+         \x20     length: 0.02\n\
+         \x20     position: [0, 0, -0.005]\n\
+         \x20     current: {{ keys: [[0, 0], [0.015, 0], [0.016, 3.0]] }}\n{extra}\
+         \x20   inputs: {{ particles: column/particles }}\n",
+        plugin = plugin.display()
+    )
+}
+
+#[test]
+fn electromagnet_runs_from_the_cli_and_lists_in_nodes() {
+    let b = built();
+    let dir = tempdir();
+    let graph = write_graph(dir.path(), "coil.yaml", &coil_graph(&b.electromagnet, ""));
+    let out = dir.path().join("out");
+    let o = run_ff(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let coil = &summary["nodes"][1];
+    assert_eq!(coil["id"], "coil");
+    assert_eq!(coil["node_type"], "electromagnet");
+    assert_eq!(coil["calls"], 4);
+
+    let o = run_ff(&["nodes", "--plugin", b.electromagnet.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("electromagnet  (plugin ferroflow-electromagnet 0.1.0)"),
+        "{t}"
+    );
+    assert!(t.contains("param  current"), "{t}");
+}
+
+/// Collects every value of one output.
+struct Collect {
+    node: String,
+    port: String,
+    seen: Arc<Mutex<Vec<(u64, Arc<Stream>)>>>,
+}
+
+impl Observer for Collect {
+    fn name(&self) -> &str {
+        "collect"
+    }
+    fn on_output(
+        &mut self,
+        graph: &Graph,
+        node: usize,
+        port: usize,
+        step: u64,
+        _: f64,
+        value: &Arc<Stream>,
+    ) -> Result<(), BoxError> {
+        let n = &graph.nodes[node];
+        if n.id.as_str() == self.node && n.info.outputs[port].name == self.port {
+            self.seen.lock().unwrap().push((step, value.clone()));
+        }
+        Ok(())
+    }
+}
+
+fn ideal_solenoid(n: f64, i: f64, a: f64, l: f64, z: f64) -> f64 {
+    let (p, q) = (z + 0.5 * l, z - 0.5 * l);
+    n * i / (2.0 * l) * (p / (p * p + a * a).sqrt() - q / (q * q + a * a).sqrt())
+}
+
+#[test]
+fn plugin_field_at_the_particles_matches_the_solenoid_formula_and_switches() {
+    let b = built();
+    let reg = ferroflow_nodes::registry();
+    let graph = load_graph_str(&coil_graph(&b.electromagnet, ""), "coil.yaml", &[], &reg)
+        .unwrap_or_else(|d| panic!("{d}"));
+    // The identity of the library, for the recording's metadata.
+    assert_eq!(graph.plugins.len(), 1);
+    let id = &graph.plugins[0];
+    assert_eq!(id.name, "ferroflow-electromagnet");
+    assert_eq!(id.blake3.len(), 64);
+    assert!(id.blake3.chars().all(|c| c.is_ascii_hexdigit()));
+
+    let mut engine = Engine::new(graph, &reg, None).unwrap_or_else(|d| panic!("{d}"));
+    let h0 = Arc::new(Mutex::new(Vec::new()));
+    let magnets = Arc::new(Mutex::new(Vec::new()));
+    let mut c1 = Collect {
+        node: "coil".into(),
+        port: "h0".into(),
+        seen: h0.clone(),
+    };
+    let mut c2 = Collect {
+        node: "coil".into(),
+        port: "magnets".into(),
+        seen: magnets.clone(),
+    };
+    let report = engine
+        .run(4, &mut [&mut c1, &mut c2], &AtomicBool::new(false))
+        .unwrap();
+    assert_eq!(report.steps, 4);
+    let h0 = h0.lock().unwrap();
+    assert_eq!(h0.len(), 4);
+    // Current off until t = 0.015 s: no field at steps 0 and 1.
+    for (step, v) in &h0[..2] {
+        let f = v.as_vector_field().unwrap();
+        assert!(
+            f.values.iter().all(|h| *h == glam::Vec3::ZERO),
+            "step {step}"
+        );
+    }
+    // Step 2 (t = 0.02 s): 3 A. On the axis H matches the solenoid formula.
+    let f = h0[2].1.as_vector_field().unwrap();
+    assert_eq!(f.name, "h0");
+    assert!(f.values.len() >= 39, "{} particles", f.values.len());
+    for (x, h) in f.positions.iter().zip(&f.values) {
+        let want = ideal_solenoid(200.0, 3.0, 0.02, 0.02, x.z as f64 + 0.005);
+        let got = h.z as f64;
+        assert!(
+            (got - want).abs() < 0.01 * want,
+            "z = {}: {got} vs {want}",
+            x.z
+        );
+    }
+    let m = magnets.lock().unwrap();
+    let src = &m[2].1.as_magnets().unwrap().sources[0];
+    assert_eq!(src.kind, SourceKind::Coil);
+    let want = 200.0 * 3.0 * std::f64::consts::PI * 0.02 * 0.02;
+    assert!(
+        ((src.moment.z as f64) - want).abs() < 1e-5 * want,
+        "{src:?}"
+    );
+}
+
+#[test]
+fn plugin_node_types_are_validated_like_built_ins() {
+    let b = built();
+    let reg = ferroflow_nodes::registry();
+    let yaml = coil_graph(&b.electromagnet, "\x20     curent: 2\n");
+    let d = load_graph_str(&yaml, "coil.yaml", &[], &reg).unwrap_err();
+    let t = d.to_string();
+    assert!(t.contains("did you mean `current`"), "{t}");
+    let yaml = coil_graph(&b.electromagnet, "\x20     axis: [0, 0, 0]\n");
+    let g = load_graph_str(&yaml, "coil.yaml", &[], &reg).unwrap();
+    let d = g
+        .instantiate(&reg, None)
+        .err()
+        .expect("a zero axis is refused");
+    let t = d.to_string();
+    assert!(
+        t.contains("coil.yaml:15:") && t.contains("`axis` must be a non-zero direction"),
+        "{t}"
+    );
+}
+
+#[test]
+fn a_plugin_built_for_another_abi_version_is_refused() {
+    let b = built();
+    let dir = tempdir();
+    let yaml = format!(
+        "clock: {{ dt: 0.1, steps: 2 }}\nplugins:\n  - {}\nnodes:\n  - {{ id: l, type: lattice }}\n",
+        b.future_abi.display()
+    );
+    let g = write_graph(dir.path(), "future.yaml", &yaml);
+    let o = run_ff(&["validate", g.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    let want = format!(
+        "future.yaml:3:5: plugin `{}` was built for plugin ABI version {}, but this ferroflow (engine {}) requires ABI version {}",
+        b.future_abi.display(),
+        ferroflow_engine::plugin::abi::ABI_VERSION + 1,
+        ferroflow_engine::VERSION,
+        ferroflow_engine::plugin::abi::ABI_VERSION
+    );
+    assert!(t.contains(&want), "{t}");
+    // The same through --plugin; the fixture's entry point aborts if called.
+    let o = run_ff(&[
+        "run",
+        "graphs/lattice_sphere.yaml",
+        "--quiet",
+        "--plugin",
+        b.future_abi.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("requires ABI version"), "{}", text(&o));
+}
+
+#[test]
+fn a_panicking_plugin_ends_the_run_with_a_clear_error() {
+    let b = built();
+    let dir = tempdir();
+    let yaml = format!(
+        "clock: {{ dt: 0.01, steps: 5 }}\nplugins: [{}]\nnodes:\n  - id: p\n    type: panicker\n    params: {{ panic_at: 2 }}\n",
+        b.panicking.display()
+    );
+    let g = write_graph(dir.path(), "panic.yaml", &yaml);
+    let out = dir.path().join("out");
+    let o = ferroflow()
+        .args(["run", g.to_str().unwrap(), "--quiet", "--out"])
+        .arg(&out)
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    let t = text(&o);
+    // A clean exit with an error, not an abort.
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("node `p` (type `panicker`) failed at step 2 (t = 0.02 s): plugin panicked: deliberate panic at step 2"),
+        "{t}"
+    );
+    assert!(
+        t.contains("plugins/fixtures/panicking/src/lib.rs:"),
+        "the panic's place: {t}"
+    );
+    // The plugin's tracing events reached the host's log.
+    assert!(t.contains("panicker ran"), "{t}");
+    // A plugin's ordinary error is that node's error too.
+    let yaml = yaml.replace("panic_at: 2", "fail_at: 1");
+    let g = write_graph(dir.path(), "fail.yaml", &yaml);
+    let o = run_ff(&[
+        "run",
+        g.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("failed at step 1") && t.contains("input `none`: deliberate failure at step 1"),
+        "{t}"
+    );
+}
+
+#[test]
+fn a_missing_plugin_file_is_reported_by_validate() {
+    let o = run_ff(&[
+        "validate",
+        "tests/fixtures/graphs/invalid-plugin-missing.yaml",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("tests/fixtures/graphs/invalid-plugin-missing.yaml:5:5: cannot read plugin `tests/fixtures/graphs/../no-such-dir/libferroflow_nothing.so`: No such file or directory"),
+        "{t}"
+    );
+    let o = run_ff(&[
+        "validate",
+        "graphs/lattice_sphere.yaml",
+        "--plugin",
+        "no-such-dir/libx.so",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("cannot read plugin `no-such-dir/libx.so`"),
+        "{}",
+        text(&o)
+    );
+}

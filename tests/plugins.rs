@@ -39,9 +39,11 @@ fn library(dir: &Path, crate_name: &str) -> PathBuf {
     ))
 }
 
-/// Builds the plugin crates once per profile with the cargo running the
-/// tests, into the target directory of this test binary.
-fn build(profile: &str) -> Built {
+/// Builds the plugin crates with the cargo running the tests, into the
+/// target directory of this test binary. `like_tests`: build the whole
+/// workspace with all targets, so that features resolve exactly as for
+/// `cargo test --workspace` and every dependency is reused, not rebuilt.
+fn build(profile: &str, like_tests: bool) -> Built {
     let exe = std::env::current_exe().expect("test binary path");
     // target/<profile>/deps/integration-<hash>
     let target = exe
@@ -55,8 +57,12 @@ fn build(profile: &str) -> Built {
     cmd.current_dir(root())
         .args(["build", "--quiet", "--profile", profile, "--target-dir"])
         .arg(&target);
-    for p in PACKAGES {
-        cmd.args(["-p", p]);
+    if like_tests {
+        cmd.args(["--workspace", "--all-targets"]);
+    } else {
+        for p in PACKAGES {
+            cmd.args(["-p", p]);
+        }
     }
     let o = cmd.output().expect("cargo runs");
     assert!(
@@ -90,7 +96,7 @@ pub fn built() -> &'static Built {
         if profile == "release" {
             release().clone_paths()
         } else {
-            build(if profile == "debug" { "dev" } else { &profile })
+            build(if profile == "debug" { "dev" } else { &profile }, true)
         }
     })
 }
@@ -99,7 +105,15 @@ pub fn built() -> &'static Built {
 /// `target/release/`, as a user following the README has it.
 pub fn release() -> &'static Built {
     static B: OnceLock<Built> = OnceLock::new();
-    B.get_or_init(|| build("release"))
+    B.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test binary path");
+        let in_release = exe
+            .parent()
+            .and_then(Path::parent)
+            .and_then(Path::file_name)
+            .is_some_and(|n| n == "release");
+        build("release", in_release)
+    })
 }
 
 impl Built {
@@ -159,6 +173,20 @@ fn electromagnet_runs_from_the_cli_and_lists_in_nodes() {
     assert_eq!(coil["id"], "coil");
     assert_eq!(coil["node_type"], "electromagnet");
     assert_eq!(coil["calls"], 4);
+
+    // The same library from the graph and from --plugin is one library.
+    let o = run_ff(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--quiet",
+        "--steps",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--plugin",
+        b.electromagnet.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
 
     let o = run_ff(&["nodes", "--plugin", b.electromagnet.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));

@@ -101,10 +101,10 @@ fn finish_validation(
         load_graph_plugins(registry, &spec, &graph_dir, diags);
     let mut graph = validate(spec, &registry, diags, graph_dir);
     for n in &graph.nodes {
-        if let Some(id) = registry.get(&n.info.name).and_then(|f| f.plugin()) {
-            if !plugins.iter().any(|p| p.blake3 == id.blake3) {
-                plugins.push(id.clone());
-            }
+        if let Some(id) = registry.get(&n.info.name).and_then(|f| f.plugin())
+            && !plugins.iter().any(|p| p.blake3 == id.blake3)
+        {
+            plugins.push(id.clone());
         }
     }
     graph.plugins = plugins;

@@ -162,7 +162,7 @@ pub(super) fn open(path: &Path, blake3: String) -> Result<LoadedPlugin, PluginEr
         },
         types,
         table,
-        _lib: lib,
+        _lib: std::mem::ManuallyDrop::new(lib),
     })
 }
 
@@ -343,7 +343,7 @@ impl NodeFactory for PluginFactory {
         if status != abi::STATUS_OK || raw.is_null() {
             return Err(slot.into_error(&self.plugin.identity, "building the node"));
         }
-        Ok(Box::new(PluginNode {
+        Ok(Box::new(LibraryNode {
             plugin: self.plugin.clone(),
             raw,
             info: self.info.clone(),
@@ -352,16 +352,16 @@ impl NodeFactory for PluginFactory {
 }
 
 /// A node living in a plugin library.
-struct PluginNode {
+struct LibraryNode {
     plugin: Arc<LoadedPlugin>,
     raw: *mut c_void,
     info: NodeTypeInfo,
 }
 
 // SAFETY: the SDK requires plugin nodes to be `Send`; the pointer is owned.
-unsafe impl Send for PluginNode {}
+unsafe impl Send for LibraryNode {}
 
-impl Node for PluginNode {
+impl Node for LibraryNode {
     fn process(&mut self, ctx: &mut ProcessContext<'_>) -> Result<(), NodeError> {
         // Views of every input value, alive until the call returns.
         let views: Vec<Vec<abi::StreamView<'_>>> = ctx
@@ -432,7 +432,7 @@ impl Node for PluginNode {
             tracing::error!(plugin = %self.plugin.identity.name, "initial value of `{port}`: {e}");
             return None;
         }
-        slots[index].take().map(|s| Arc::unwrap_or_clone(s))
+        slots[index].take().map(Arc::unwrap_or_clone)
     }
 
     fn finish(&mut self, ctx: &FinishContext<'_>) -> Result<(), NodeError> {
@@ -455,7 +455,7 @@ impl Node for PluginNode {
     }
 }
 
-impl Drop for PluginNode {
+impl Drop for LibraryNode {
     fn drop(&mut self) {
         // SAFETY: `raw` came from this library's `create` and is dropped once;
         // the library is still loaded (we hold an `Arc` of it).

@@ -7,8 +7,9 @@
 //! the library through the C ABI of [`abi`]. Every such call is caught on
 //! the plugin side: a panic comes back as that node's error with its
 //! message, and the run stops cleanly. Every factory and node holds an
-//! `Arc` of its library, so the library stays mapped until the last of
-//! them is dropped. Plugin log events reach the host's `tracing`.
+//! `Arc` of its library, so the library stays loaded while any of them
+//! lives (in fact it is never unmapped: code of threads the plugin started
+//! may still run). Plugin log events reach the host's `tracing`.
 
 pub mod abi;
 mod graph;
@@ -148,8 +149,10 @@ pub struct LoadedPlugin {
     identity: PluginIdentity,
     types: Vec<NodeTypeInfo>,
     table: *const abi::FfPlugin,
-    // Dropped last: everything above points into the library.
-    _lib: libloading::Library,
+    /// Never unloaded: threads the plugin started (a rayon pool, say) may
+    /// still run its code after the last node is gone. Every factory and
+    /// node holds an `Arc` of this, so the table is valid while they live.
+    _lib: std::mem::ManuallyDrop<libloading::Library>,
 }
 
 // SAFETY: `table` points at an immutable static of the library, which is

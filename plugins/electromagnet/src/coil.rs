@@ -180,7 +180,7 @@ mod tests {
     #[test]
     fn near_axis_series_joins_the_exact_loop_field() {
         let (a, i, z) = (0.02, 1.0, 0.013);
-        let edge = 1e-4 * (a * a + z * z as f64).sqrt();
+        let edge = 1e-4 * (a * a + z * z).sqrt();
         let (hr_in, hz_in) = loop_field(a, i, edge * 0.999_999, z);
         let (hr_out, hz_out) = loop_field(a, i, edge * 1.000_001, z);
         assert!(rel(hr_in, hr_out) < 1e-5, "{hr_in} vs {hr_out}");

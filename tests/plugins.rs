@@ -419,3 +419,43 @@ fn a_missing_plugin_file_is_reported_by_validate() {
         text(&o)
     );
 }
+
+#[test]
+fn plugin_nodes_take_inputs_give_initial_values_and_have_their_outputs_checked() {
+    let b = built();
+    let log: crate::test_nodes::Log = Default::default();
+    let reg = crate::test_nodes::registry(&log);
+    let yaml = format!(
+        "clock: {{ dt: 0.1, steps: 3 }}\nplugins: [{}]\nnodes:\n\
+         \x20 - {{ id: five, type: ticker, params: {{ value: 5 }} }}\n\
+         \x20 - {{ id: p, type: panicker, inputs: {{ in: five/out }} }}\n\
+         \x20 - {{ id: s, type: sum, inputs: {{ a: p/out@prev }} }}\n",
+        b.panicking.display()
+    );
+    let g = load_graph_str(&yaml, "io.yaml", &[], &reg).unwrap_or_else(|d| panic!("{d}"));
+    let mut e = Engine::new(g, &reg, None).unwrap_or_else(|d| panic!("{d}"));
+    e.run(3, &mut [], &AtomicBool::new(false)).unwrap();
+    let seen: Vec<(u64, Vec<f64>)> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, id, _)| id == "s")
+        .map(|(s, _, v)| (*s, v.clone()))
+        .collect();
+    // Step 0: the plugin's initial value; then last step's step + 5.
+    assert_eq!(seen, vec![(0, vec![-1.0]), (1, vec![5.0]), (2, vec![6.0])]);
+
+    let yaml = yaml.replace(
+        "type: panicker,",
+        "type: panicker, params: { wrong_type_at: 1 },",
+    );
+    let g = load_graph_str(&yaml, "io.yaml", &[], &reg).unwrap_or_else(|d| panic!("{d}"));
+    let mut e = Engine::new(g, &reg, None).unwrap_or_else(|d| panic!("{d}"));
+    let err = e.run(3, &mut [], &AtomicBool::new(false)).unwrap_err();
+    let t = format!("{err}: {}", std::error::Error::source(&err).unwrap());
+    assert!(
+        t.contains("node `p` (type `panicker`) failed at step 1")
+            && t.contains("emitted mesh on output `out`, which is declared metrics"),
+        "{t}"
+    );
+}

@@ -179,7 +179,7 @@ mod tests {
 
     #[test]
     fn near_axis_series_joins_the_exact_loop_field() {
-        let (a, i, z) = (0.02, 1.0, 0.013);
+        let (a, i, z): (f64, f64, f64) = (0.02, 1.0, 0.013);
         let edge = 1e-4 * (a * a + z * z).sqrt();
         let (hr_in, hz_in) = loop_field(a, i, edge * 0.999_999, z);
         let (hr_out, hz_out) = loop_field(a, i, edge * 1.000_001, z);

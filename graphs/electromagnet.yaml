@@ -26,6 +26,7 @@ nodes:
     type: electromagnet
     params:
       turns: 500
+      model: turns                 # exact turn sum; `sheet` (closed form) is ~150x faster for moving fluid
       radius: 0.025                # m
       length: 0.03                 # m
       position: [0, 0, -0.025]     # m: top of the winding 1 cm below the layer

@@ -19,6 +19,13 @@
 //! N·I/L per metre), whose axial field is
 //! H_z = (N I / 2L)·[(z + L/2)/√((z + L/2)² + a²) − (z − L/2)/√((z − L/2)² + a²)].
 //! Far away the coil is a dipole of moment m = N·I·π a² along its axis.
+//!
+//! The sum costs N loop evaluations per point. [`Coil::h_sheet_at`] gives
+//! the field of that ideal solenoid itself in closed form (Derby & Olbert,
+//! "Cylindrical magnets and ideal solenoids", Am. J. Phys. 78, 2010), with
+//! Bulirsch's generalized complete elliptic integral [`cel`]: O(1) per
+//! point, and the limit of the turn sum away from the winding (the turns
+//! differ from the sheet only within about one turn pitch of the wire).
 
 use std::f64::consts::PI;
 
@@ -73,6 +80,53 @@ pub fn loop_field(a: f64, current: f64, rho: f64, z: f64) -> (f64, f64) {
     (hr, hz)
 }
 
+/// Bulirsch's generalized complete elliptic integral
+/// cel(kc, p, c, s) = ∫₀^{π/2} (c cos²φ + s sin²φ) / ((cos²φ + p sin²φ) √(cos²φ + kc² sin²φ)) dφ
+/// (Bulirsch 1969, in the form of Derby & Olbert 2010, appendix). `kc` ≠ 0.
+pub fn cel(kc: f64, p: f64, c: f64, s: f64) -> f64 {
+    let kc = kc.abs().max(1e-15);
+    let mut k = kc;
+    let mut em = 1.0;
+    let (mut pp, mut cc, mut ss);
+    if p > 0.0 {
+        pp = p.sqrt();
+        cc = c;
+        ss = s / pp;
+    } else {
+        let mut f = kc * kc;
+        let mut q = 1.0 - f;
+        let g = 1.0 - p;
+        f -= p;
+        q *= s - c * p;
+        pp = (f / g).sqrt();
+        cc = (c - s) / g;
+        ss = -q / (g * g * pp) + cc * pp;
+    }
+    let mut f = cc;
+    cc += ss / pp;
+    let mut g = k / pp;
+    ss = 2.0 * (ss + f * g);
+    pp += g;
+    g = em;
+    em += k;
+    let mut kk = k;
+    for _ in 0..60 {
+        if (g - k).abs() <= g * 1e-15 {
+            break;
+        }
+        k = 2.0 * kk.sqrt();
+        kk = k * em;
+        f = cc;
+        cc += ss / pp;
+        g = kk / pp;
+        ss = 2.0 * (ss + f * g);
+        pp += g;
+        g = em;
+        em += k;
+    }
+    0.5 * PI * (ss + cc * em) / (em * (em + pp))
+}
+
 /// A coil: `turns` circular loops of `radius` spread over `length` along
 /// `axis`, centred at `center`, carrying `current`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -110,6 +164,37 @@ impl Coil {
             hr += r;
             hz += a;
         }
+        let rho_hat = if rho > 0.0 { radial / rho } else { DVec3::ZERO };
+        hz * self.axis + hr * rho_hat
+    }
+
+    /// Field H at `x` of the ideal solenoid this coil approximates (a current
+    /// sheet of N·I/L per metre over its length), A/m, in closed form
+    /// (Derby & Olbert 2010, Eqs. 3–4 with H = B/μ0). A coil of zero length
+    /// is a single loop of N·I.
+    pub fn h_sheet_at(&self, x: DVec3) -> DVec3 {
+        let d = x - self.center;
+        let z = d.dot(self.axis);
+        let radial = d - z * self.axis;
+        let rho = radial.length();
+        let a = self.radius;
+        let (hr, hz) = if self.length == 0.0 {
+            loop_field(a, self.turns as f64 * self.current, rho, z)
+        } else {
+            // H0 = n I / π with n = N / L turns per metre.
+            let h0 = self.turns as f64 * self.current / (self.length * PI);
+            let gamma = (a - rho) / (a + rho);
+            let (mut hr, mut hz) = (0.0, 0.0);
+            for (zeta, sign) in [(z + 0.5 * self.length, 1.0), (z - 0.5 * self.length, -1.0)] {
+                let w = (zeta * zeta + (rho + a) * (rho + a)).sqrt();
+                let alpha = a / w;
+                let beta = zeta / w;
+                let k = ((zeta * zeta + (a - rho) * (a - rho)) / (w * w)).sqrt();
+                hr += sign * alpha * cel(k, 1.0, 1.0, -1.0);
+                hz += sign * beta * cel(k, gamma * gamma, 1.0, gamma);
+            }
+            (h0 * hr, h0 * a / (a + rho) * hz)
+        };
         let rho_hat = if rho > 0.0 { radial / rho } else { DVec3::ZERO };
         hz * self.axis + hr * rho_hat
     }
@@ -162,6 +247,46 @@ mod tests {
             let l = e * k1 + e1 * k - k * k1;
             assert!((l - PI / 2.0).abs() < 1e-12, "m = {m}: {l}");
         }
+    }
+
+    #[test]
+    fn cel_reduces_to_the_complete_integrals_k_and_e() {
+        for &m in &[0.0, 0.3, 0.8, 0.99] {
+            let kc = (1.0f64 - m).sqrt();
+            let (k, e) = elliptic_ke(m);
+            assert!(rel(cel(kc, 1.0, 1.0, 1.0), k) < 1e-13, "K({m})");
+            assert!(rel(cel(kc, 1.0, 1.0, kc * kc), e) < 1e-13, "E({m})");
+        }
+    }
+
+    #[test]
+    fn ideal_solenoid_sheet_matches_axis_formula_and_the_limit_of_many_turns() {
+        let c = solenoid();
+        for &z in &[0.0, 0.03, -0.05, 0.2] {
+            let h = c.h_sheet_at(c.center + z * c.axis).z;
+            assert!(rel(h, c.ideal_solenoid_axial(z)) < 1e-12, "z = {z}");
+        }
+        // Many turns: the sum converges to the sheet off the axis too
+        // (points at least 5 mm from the winding; pitch 0.02 mm).
+        let dense = Coil { turns: 4000, ..c };
+        for p in [
+            DVec3::new(0.01, 0.0, 0.0),
+            DVec3::new(0.012, 0.005, 0.03),
+            DVec3::new(0.03, -0.01, 0.05),
+            DVec3::new(0.0, 0.04, -0.02),
+            DVec3::new(0.005, 0.0, 0.1),
+        ] {
+            let x = c.center + p;
+            let sheet = dense.h_sheet_at(x);
+            let sum = dense.h_at(x);
+            assert!(
+                (sheet - sum).length() < 1e-4 * sum.length(),
+                "at {p}: sheet {sheet} vs turns {sum}"
+            );
+        }
+        // And the 300-turn coil is within 1 % of its sheet away from the wire.
+        let x = c.center + DVec3::new(0.012, 0.0, 0.01);
+        assert!((c.h_sheet_at(x) - c.h_at(x)).length() < 0.01 * c.h_at(x).length());
     }
 
     #[test]

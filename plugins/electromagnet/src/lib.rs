@@ -5,6 +5,9 @@
 //! Rosensweig spikes by switching it — the paper's future work of
 //! controlling the field with electric currents.
 //!
+//! With `model: sheet` the coil is the ideal solenoid in closed form
+//! instead: one evaluation per particle rather than N, for fluids that move.
+//!
 //! Node type `electromagnet` follows the field-source contract: input
 //! `particles`; outputs `h0` (the coil's H at each particle, A/m), `magnets`
 //! (one `coil` source whose moment is the dipole equivalent N·I·π r²) and
@@ -22,6 +25,8 @@ use coil::Coil;
 struct Electromagnet {
     label: String,
     turns: u32,
+    /// `sheet`: the ideal solenoid's closed form instead of the turn sum.
+    sheet: bool,
     /// Field per ampere at each particle, for the positions and geometry it
     /// was computed with: H is linear in I, so while neither changes a new
     /// current only rescales it.
@@ -39,6 +44,14 @@ fn axis_at(p: &ParamSet, t: f64) -> Option<DVec3> {
 }
 
 impl Electromagnet {
+    fn h(&self, coil: &Coil, x: DVec3) -> DVec3 {
+        if self.sheet {
+            coil.h_sheet_at(x)
+        } else {
+            coil.h_at(x)
+        }
+    }
+
     fn coil_at(&self, p: &ParamSet, t: f64) -> Result<Coil, NodeError> {
         let axis = axis_at(p, t).ok_or_else(|| {
             NodeError::Failed(format!("parameter `axis` is the zero vector at t = {t} s"))
@@ -80,7 +93,7 @@ impl PluginNode for Electromagnet {
             let h_per_amp: Vec<DVec3> = particles
                 .positions
                 .par_iter()
-                .map(|x| geometry.h_at(x.as_dvec3()))
+                .map(|x| self.h(&geometry, x.as_dvec3()))
                 .collect();
             tracing::debug!(
                 particles = particles.len(),
@@ -121,7 +134,10 @@ impl PluginNode for Electromagnet {
         let mut m = Metrics::default();
         m.push("current_a", coil.current);
         m.push("moment_am2", moment.dot(coil.axis));
-        m.push("h_center_a_per_m", coil.h_at(coil.center).dot(coil.axis));
+        m.push(
+            "h_center_a_per_m",
+            self.h(&coil, coil.center).dot(coil.axis),
+        );
         ctx.emit("metrics", m);
         Ok(())
     }
@@ -163,6 +179,16 @@ pub fn info() -> NodeTypeInfo {
             .min(1.0)
             .max(1.0e6)
             .constant(),
+    )
+    .param(
+        ParamSpec::choice(
+            "model",
+            &["turns", "sheet"],
+            "turns",
+            "turns: sum of N exact loop fields (N evaluations per particle); sheet: the ideal \
+             solenoid in closed form (one evaluation; differs only within a turn pitch of the wire)",
+        )
+        .constant(),
     )
     .param(ParamSpec::float("radius", "m", 0.02, "radius of each turn").positive())
     .param(
@@ -218,6 +244,7 @@ fn build(params: &ParamSet, ctx: &BuildContext) -> Result<Box<dyn PluginNode>, N
     Ok(Box::new(Electromagnet {
         label: ctx.node_id.clone(),
         turns: params.int("turns") as u32,
+        sheet: params.str("model") == "sheet",
         cache: None,
     }))
 }

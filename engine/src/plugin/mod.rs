@@ -34,7 +34,7 @@ pub struct PluginIdentity {
     pub name: String,
     /// Plugin version.
     pub version: String,
-    /// The library file as loaded.
+    /// The library file, absolute (canonical) when it could be resolved.
     pub path: PathBuf,
     /// BLAKE3 hash of the library file, hex.
     pub blake3: String,
@@ -250,7 +250,10 @@ pub fn load_plugin(path: &Path) -> Result<Arc<LoadedPlugin>, PluginError> {
         return Ok(p);
     }
     let hash = blake3::hash(&bytes).to_hex().to_string();
-    let plugin = Arc::new(host::open(&path, hash)?);
+    let mut plugin = host::open(&path, hash)?;
+    // Recordings name the file absolutely: a replay may run from elsewhere.
+    plugin.identity.path = canonical.clone();
+    let plugin = Arc::new(plugin);
     tracing::info!(plugin = %plugin.identity, types = plugin.types.len(), "loaded plugin");
     loaded.retain(|_, w| w.strong_count() > 0);
     loaded.insert(canonical, Arc::downgrade(&plugin));

@@ -127,6 +127,22 @@ pub struct RunReport {
     pub nodes: Vec<NodeStats>,
 }
 
+/// Calls `f` on every observer in order; the first failure names its observer.
+fn notify(
+    observers: &mut [&mut dyn Observer],
+    step: u64,
+    mut f: impl FnMut(&mut dyn Observer) -> Result<(), BoxError>,
+) -> Result<(), EngineError> {
+    for o in observers.iter_mut() {
+        f(&mut **o).map_err(|source| EngineError::Observer {
+            what: o.name().to_string(),
+            step,
+            source,
+        })?;
+    }
+    Ok(())
+}
+
 /// A graph with its nodes built, ready to run.
 pub struct Engine {
     graph: Graph,
@@ -189,14 +205,7 @@ impl Engine {
         let mut calls = vec![0u64; n];
         let mut busy = vec![Duration::ZERO; n];
         let mut observer_time = Duration::ZERO;
-        for o in observers.iter_mut() {
-            o.on_start(graph, steps)
-                .map_err(|source| EngineError::Observer {
-                    what: o.name().to_string(),
-                    step: 0,
-                    source,
-                })?;
-        }
+        notify(observers, 0, |o| o.on_start(graph, steps))?;
         let mut done = 0;
         let mut cancelled = false;
         let mut failure = None;
@@ -310,33 +319,25 @@ impl Engine {
                             break 'steps;
                         }
                         let t0 = Instant::now();
-                        for o in observers.iter_mut() {
-                            if let Err(source) = o.on_output(graph, i, p, step, time, &value) {
-                                failure = Some(EngineError::Observer {
-                                    what: o.name().to_string(),
-                                    step,
-                                    source,
-                                });
-                                break 'steps;
-                            }
-                        }
+                        let r = notify(observers, step, |o| {
+                            o.on_output(graph, i, p, step, time, &value)
+                        });
                         observer_time += t0.elapsed();
+                        if let Err(e) = r {
+                            failure = Some(e);
+                            break 'steps;
+                        }
                         latest[i][p] = Some(value);
                     }
                 }
             }
             let t0 = Instant::now();
-            for o in observers.iter_mut() {
-                if let Err(source) = o.on_step_end(step, time) {
-                    failure = Some(EngineError::Observer {
-                        what: o.name().to_string(),
-                        step,
-                        source,
-                    });
-                    break 'steps;
-                }
-            }
+            let r = notify(observers, step, |o| o.on_step_end(step, time));
             observer_time += t0.elapsed();
+            if let Err(e) = r {
+                failure = Some(e);
+                break 'steps;
+            }
             done = step + 1;
         }
         let sim_time = done as f64 * dt;

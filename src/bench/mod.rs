@@ -114,10 +114,20 @@ fn engine_overhead(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let graph =
         load_graph_str(&yaml, "bench", &[], &registry).map_err(|d| anyhow::anyhow!("{d}"))?;
     let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow::anyhow!("{d}"))?;
-    let t = Instant::now();
-    engine.run(steps, &mut [], &std::sync::atomic::AtomicBool::new(false))?;
-    let per = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
-    Ok(vec![BenchRecord::new("engine/lattice_step", 1000, per)])
+    let mut failed = None;
+    let samples = time_ms(5, || {
+        if let Err(e) = engine.run(steps, &mut [], &std::sync::atomic::AtomicBool::new(false)) {
+            failed = Some(e);
+        }
+    });
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
+    let particles = 1000; // 10 x 10 x 10 lattice
+    let per_step = median_ms(samples) / steps as f64;
+    Ok(vec![
+        BenchRecord::new("engine/lattice_step", particles, per_step).with("steps", steps),
+    ])
 }
 
 pub fn bench(args: BenchArgs) -> Result<ExitCode> {

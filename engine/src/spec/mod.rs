@@ -104,7 +104,11 @@ impl fmt::Display for Diagnostic {
             // Not about a place in the file (it could not be read, or a --set).
             return write!(f, "{}: {}", self.file, self.message);
         }
-        write!(f, "{}:{}:{}: {}", self.file, self.line, self.col, self.message)
+        write!(
+            f,
+            "{}:{}:{}: {}",
+            self.file, self.line, self.col, self.message
+        )
     }
 }
 

@@ -1,5 +1,5 @@
 # A sphere of static particles: the fixture of the magnetics checks.
-clock: { dt: 0.001, steps: 10 }
+clock: { dt: 0.001, duration: 0.01 }
 nodes:
   - id: sphere
     type: lattice

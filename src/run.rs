@@ -88,20 +88,18 @@ impl Observer for Progress {
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let _log = crate::logging::init(args.trace.as_deref());
     let registry = registry();
-    let mut set = args.set.clone();
+    let mut graph = load(&args.graph, &args.set, &registry)?;
+    // --steps / --duration replace whichever of the two the file gave.
     if let Some(n) = args.steps {
-        set.push(format!("clock.steps={n}"));
-    }
-    if let Some(d) = args.duration {
-        set.push(format!("clock.duration={d}"));
-    }
-    let mut graph = load(&args.graph, &set, &registry)?;
-    // --steps / --duration replace whichever the file gave.
-    if args.steps.is_some() {
+        graph.spec.clock.steps = Some(n);
         graph.spec.clock.duration = None;
     }
-    if args.duration.is_some() {
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d >= 0.0) {
+            bail!("--duration must be a number of seconds >= 0, got {d}");
+        }
         graph.spec.clock.steps = None;
+        graph.spec.clock.duration = Some(d);
     }
     let steps = graph.spec.clock.total_steps();
     if steps == 0 {

@@ -323,6 +323,15 @@ impl Scene {
         l.radiance * omega * cos / std::f32::consts::PI
     }
 
+    /// Light arriving at `p` from the key light's centre, ignoring shadows.
+    fn unshadowed(&self, p: Vec3, n: Vec3) -> f32 {
+        let l = &self.settings.light;
+        let to = l.position - p;
+        let d2 = to.length_squared();
+        let cos = n.dot(to / d2.sqrt()).max(0.0);
+        l.radiance * l.radius * l.radius * cos / d2
+    }
+
     /// Radiance along the ray `o + t d`.
     fn radiance(&self, o: Vec3, d: Vec3, depth: u32, rng: &mut Rng) -> Vec3 {
         let (found, t) = self.find(o, d);
@@ -363,7 +372,14 @@ impl Scene {
                     c += f * li;
                 }
                 if s.albedo.max_element() > 0.0 {
-                    let e = self.direct(origin, n, rng) + AMBIENT;
+                    // A shadow ray is not worth it for near-black bodies
+                    // (the fluid): their diffuse light is ~1% of the total.
+                    let e = AMBIENT
+                        + if s.albedo.max_element() > 0.05 {
+                            self.direct(origin, n, rng)
+                        } else {
+                            self.unshadowed(origin, n)
+                        };
                     c += (Vec3::ONE - f) * s.albedo * e;
                 }
                 if m == Material::Floor {

@@ -45,8 +45,8 @@ impl Aabb {
     }
 }
 
-/// One node: a box and either two children (`count == 0`, left child at
-/// `first`, right child at `first + 1`) or `count` triangles from `first`.
+/// One node: a box and either two children (`count == 0`: the left child
+/// follows it, the right child is at `first`) or `count` triangles from `first`.
 #[derive(Clone, Copy, Debug)]
 struct BvhNode {
     min: Vec3,
@@ -101,66 +101,16 @@ impl Bvh {
             centroids.push((a + b + c) / 3.0);
         }
         let mut order: Vec<u32> = (0..n as u32).collect();
-        let mut nodes = Vec::with_capacity(2 * n.max(1));
-        nodes.push(BvhNode {
-            min: Vec3::ZERO,
-            first: 0,
-            max: Vec3::ZERO,
-            count: 0,
-        });
-        // Work list of (node index, range start, range end).
-        let mut work = vec![(0usize, 0usize, n)];
-        while let Some((ni, start, end)) = work.pop() {
-            let mut bb = Aabb::EMPTY;
-            let mut cb = Aabb::EMPTY;
-            for &i in &order[start..end] {
-                bb.merge(&bounds[i as usize]);
-                cb.grow(centroids[i as usize]);
-            }
-            nodes[ni].min = bb.min;
-            nodes[ni].max = bb.max;
-            let count = end - start;
-            let split = if count <= 1 {
-                None
-            } else {
-                sah_split(&order[start..end], &bounds, &centroids, &cb, bb.area())
-            };
-            let mid = match split {
-                Some((axis, pos)) => {
-                    let slice = &mut order[start..end];
-                    let mut l = 0;
-                    for k in 0..slice.len() {
-                        if centroids[slice[k] as usize][axis] < pos {
-                            slice.swap(l, k);
-                            l += 1;
-                        }
-                    }
-                    (l > 0 && l < count).then_some(start + l)
-                }
-                None if count > MAX_LEAF => Some(start + count / 2),
-                None => None,
-            };
-            match mid {
-                Some(mid) => {
-                    let left = nodes.len();
-                    nodes.push(nodes[ni]);
-                    nodes.push(nodes[ni]);
-                    nodes[ni].first = left as u32;
-                    nodes[ni].count = 0;
-                    work.push((left + 1, mid, end));
-                    work.push((left, start, mid));
-                }
-                None => {
-                    nodes[ni].first = start as u32;
-                    nodes[ni].count = count as u32;
-                }
-            }
-        }
-        if n == 0 {
-            nodes[0].count = 0;
-            nodes[0].min = Vec3::splat(f32::INFINITY);
-            nodes[0].max = Vec3::splat(f32::NEG_INFINITY);
-        }
+        let nodes = if n == 0 {
+            vec![BvhNode {
+                min: Vec3::splat(f32::INFINITY),
+                first: 0,
+                max: Vec3::splat(f32::NEG_INFINITY),
+                count: 0,
+            }]
+        } else {
+            build_parallel(&mut order, 0, &bounds, &centroids)
+        };
         let tris = order
             .iter()
             .map(|&i| {
@@ -243,12 +193,12 @@ impl Bvh {
                     }
                 }
             } else {
-                let l = node.first as usize;
+                let (l, r) = (ni + 1, node.first as usize);
                 let tl = slab(&self.nodes[l], o, inv, t_min, *t_max);
-                let tr = slab(&self.nodes[l + 1], o, inv, t_min, *t_max);
+                let tr = slab(&self.nodes[r], o, inv, t_min, *t_max);
                 match (tl, tr) {
                     (Some(a), Some(b)) => {
-                        let (near, far) = if a <= b { (l, l + 1) } else { (l + 1, l) };
+                        let (near, far) = if a <= b { (l, r) } else { (r, l) };
                         if sp < stack.len() {
                             stack[sp] = far as u32;
                             sp += 1;
@@ -261,7 +211,7 @@ impl Bvh {
                         continue;
                     }
                     (None, Some(_)) => {
-                        ni = l + 1;
+                        ni = r;
                         continue;
                     }
                     (None, None) => {}
@@ -274,6 +224,116 @@ impl Bvh {
             ni = stack[sp] as usize;
         }
     }
+}
+
+/// Ranges at least this long build their two halves in parallel.
+const PARALLEL_MIN: usize = 16_384;
+
+/// Builds the subtree over `order` (triangles `offset..offset + len` of the
+/// final order) into a new node list, splitting large ranges across threads.
+/// The result does not depend on the thread count: the same splits are made.
+fn build_parallel(
+    order: &mut [u32],
+    offset: usize,
+    bounds: &[Aabb],
+    centroids: &[Vec3],
+) -> Vec<BvhNode> {
+    if order.len() < PARALLEL_MIN {
+        let mut nodes = Vec::with_capacity(2 * order.len() / MAX_LEAF + 1);
+        build_serial(&mut nodes, order, offset, bounds, centroids);
+        return nodes;
+    }
+    let (bb, mid) = split_range(order, bounds, centroids);
+    let Some(mid) = mid else {
+        return vec![leaf(bb, offset, order.len())];
+    };
+    let (lo, hi) = order.split_at_mut(mid);
+    let (left, right) = rayon::join(
+        || build_parallel(lo, offset, bounds, centroids),
+        || build_parallel(hi, offset + mid, bounds, centroids),
+    );
+    let mut nodes = Vec::with_capacity(1 + left.len() + right.len());
+    let shift = |n: BvhNode, by: usize| BvhNode {
+        first: if n.count == 0 {
+            n.first + by as u32
+        } else {
+            n.first
+        },
+        ..n
+    };
+    nodes.push(BvhNode {
+        min: bb.min,
+        first: (1 + left.len()) as u32,
+        max: bb.max,
+        count: 0,
+    });
+    let base = 1 + left.len();
+    nodes.extend(left.into_iter().map(|n| shift(n, 1)));
+    nodes.extend(right.into_iter().map(|n| shift(n, base)));
+    nodes
+}
+
+/// Appends the subtree over `order` to `nodes` depth first.
+fn build_serial(
+    nodes: &mut Vec<BvhNode>,
+    order: &mut [u32],
+    offset: usize,
+    bounds: &[Aabb],
+    centroids: &[Vec3],
+) {
+    let (bb, mid) = split_range(order, bounds, centroids);
+    let me = nodes.len();
+    nodes.push(leaf(bb, offset, order.len()));
+    if let Some(mid) = mid {
+        let (lo, hi) = order.split_at_mut(mid);
+        build_serial(nodes, lo, offset, bounds, centroids);
+        nodes[me].count = 0;
+        nodes[me].first = nodes.len() as u32;
+        build_serial(nodes, hi, offset + mid, bounds, centroids);
+    }
+}
+
+fn leaf(bb: Aabb, first: usize, count: usize) -> BvhNode {
+    BvhNode {
+        min: bb.min,
+        first: first as u32,
+        max: bb.max,
+        count: count as u32,
+    }
+}
+
+/// The bounds of a range and where to split it (reordering it so the left
+/// part comes first), or `None` for a leaf.
+fn split_range(order: &mut [u32], bounds: &[Aabb], centroids: &[Vec3]) -> (Aabb, Option<usize>) {
+    let mut bb = Aabb::EMPTY;
+    let mut cb = Aabb::EMPTY;
+    for &i in order.iter() {
+        bb.merge(&bounds[i as usize]);
+        cb.grow(centroids[i as usize]);
+    }
+    let count = order.len();
+    let split = if count <= 1 {
+        None
+    } else {
+        sah_split(order, bounds, centroids, &cb, bb.area())
+    };
+    let mid = match split {
+        Some((axis, pos)) => {
+            let mut l = 0;
+            for k in 0..count {
+                if centroids[order[k] as usize][axis] < pos {
+                    order.swap(l, k);
+                    l += 1;
+                }
+            }
+            (l > 0 && l < count).then_some(l)
+        }
+        None => None,
+    };
+    // A range too big for a leaf that SAH cannot split (coincident
+    // centroids) is halved as it stands.
+    let mid = mid.or((count > MAX_LEAF).then_some(count / 2));
+    (bb, mid)
 }
 
 /// Entry distance of the ray into the node's box, if it enters before `t_max`.
@@ -311,6 +371,7 @@ fn intersect(tri: &Tri, o: Vec3, d: Vec3, t_min: f32, t_max: f32) -> Option<(f32
 
 /// The best binned-SAH split (axis, centroid position) of a range, or
 /// `None` when a leaf is cheaper.
+#[allow(clippy::needless_range_loop)] // `axis` indexes vectors, not a slice
 fn sah_split(
     items: &[u32],
     bounds: &[Aabb],
@@ -394,7 +455,8 @@ mod tests {
 
     #[test]
     fn closest_hit_matches_brute_force() {
-        let (v, t) = soup(2000);
+        // Large enough that the top levels are built in parallel.
+        let (v, t) = soup(3 * PARALLEL_MIN);
         let bvh = Bvh::build(&v, &t);
         let mut s = 99u64;
         let mut r = || {
@@ -404,7 +466,7 @@ mod tests {
             ((s >> 40) as f32) / (1u64 << 24) as f32
         };
         let mut hits = 0;
-        for _ in 0..500 {
+        for _ in 0..300 {
             let o = Vec3::new(r(), r(), r()) * 14.0 - 2.0;
             let d = (Vec3::new(r(), r(), r()) - 0.5).normalize();
             let brute = t

@@ -155,7 +155,7 @@ impl Rng {
         Rng(pcg(x ^ pcg(y ^ pcg(s.wrapping_add(0x9e37_79b9)))))
     }
     /// Uniform in [0, 1).
-    pub fn next(&mut self) -> f32 {
+    pub fn uniform(&mut self) -> f32 {
         self.0 = pcg(self.0);
         (self.0 >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
     }
@@ -217,7 +217,7 @@ mod tests {
     fn disk_samples_stay_in_the_unit_disk() {
         let mut r = Rng::new(3, 4, 5);
         for _ in 0..1000 {
-            let (x, y) = disk(r.next(), r.next());
+            let (x, y) = disk(r.uniform(), r.uniform());
             assert!(x * x + y * y <= 1.0 + 1e-5);
         }
     }

@@ -307,7 +307,7 @@ impl Scene {
         let dist = to.length();
         let w = to / dist;
         let (t, b) = basis(w);
-        let (dx, dy) = disk(rng.next(), rng.next());
+        let (dx, dy) = disk(rng.uniform(), rng.uniform());
         let target = l.position + (t * dx + b * dy) * l.radius;
         let sd = (target - p).normalize();
         let cos = n.dot(sd);
@@ -355,7 +355,7 @@ impl Scene {
                     let mut rr = r;
                     if s.roughness > 0.0 {
                         let (tx, ty) = basis(r);
-                        let (a, b) = disk(rng.next(), rng.next());
+                        let (a, b) = disk(rng.uniform(), rng.uniform());
                         let g = (r + (tx * a + ty * b) * s.roughness).normalize();
                         if g.dot(ng) > 0.0 {
                             rr = g;
@@ -443,7 +443,7 @@ impl Scene {
         let cam = &self.settings.camera;
         // Cranley–Patterson rotation of the R2 sequence, per pixel.
         let mut r0 = Rng::new(x, y, 0);
-        let (jx, jy) = (r0.next(), r0.next());
+        let (jx, jy) = (r0.uniform(), r0.uniform());
         const A1: f32 = 0.754_877_7;
         const A2: f32 = 0.569_840_3;
         let mut sum = Vec3::ZERO;

@@ -67,8 +67,8 @@ pub fn downscale(img: &Image, width: u32) -> Image {
             for sy in y0..y1 {
                 for sx in x0..x1 {
                     let i = ((sy * img.width + sx) * 3) as usize;
-                    for c in 0..3 {
-                        s[c] += img.rgb[i + c] as u32;
+                    for (acc, &v) in s.iter_mut().zip(&img.rgb[i..i + 3]) {
+                        *acc += v as u32;
                     }
                 }
             }

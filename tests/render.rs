@@ -138,3 +138,28 @@ fn povray_scene_renders_to_the_requested_size() {
     let png = dir.path().join("povray/frame_0001.png");
     assert_eq!(png_size(&png), (80, 60));
 }
+
+#[test]
+fn povray_always_without_povray_is_refused_naming_the_parameter() {
+    let dir = tempdir();
+    // A PATH where no povray can be found.
+    let o = ferroflow()
+        .env("PATH", dir.path())
+        .args([
+            "run",
+            "graphs/render_spiked_plate.yaml",
+            "--quiet",
+            "--steps",
+            "1",
+        ])
+        .args(["--set", "scenes.render=always", "--out"])
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("node `scenes`") && t.contains("`always` needs povray on the PATH"),
+        "{t}"
+    );
+}

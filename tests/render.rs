@@ -57,6 +57,10 @@ fn render_run_writes_frames_contact_sheet_and_preview() {
     assert!(w > 4 * 80 && h > 2 * 60, "sheet {w}x{h}");
     let gif = std::fs::read(dir.path().join("preview.gif")).unwrap();
     assert_eq!(&gif[..6], b"GIF89a");
+    if Command::new("ffmpeg").arg("-version").output().is_ok() {
+        let mp4 = std::fs::read(dir.path().join("preview.mp4")).expect("ffmpeg is here: an MP4");
+        assert_eq!(&mp4[4..8], b"ftyp");
+    }
     // The spikes rise between the first and the last frame.
     let first = std::fs::read(dir.path().join("frames/frame_0001.png")).unwrap();
     let last = std::fs::read(dir.path().join("frames/frame_0005.png")).unwrap();

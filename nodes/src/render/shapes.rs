@@ -172,7 +172,7 @@ pub fn register(r: &mut Registry) {
     .param(ParamSpec::choice("shape", &["sphere", "spiked_plate"], "sphere", "which mesh").constant())
     .param(ParamSpec::vec3("center", "m", [0.0, 0.0, 0.0], "sphere centre; plate centre (spikes rise along +z)").constant())
     .param(ParamSpec::float("radius", "m", 0.02, "sphere or plate radius").positive())
-    .param(ParamSpec::int("resolution", "", 64, "sphere: stacks (slices = 2×); plate: quads per side").min(2.0).max(4096.0).constant())
+    .param(ParamSpec::int("resolution", "", 64, "sphere: stacks (slices = 2×); plate: quads per side").min(2.0).max(2048.0).constant())
     .param(ParamSpec::float("spike_spacing", "m", 0.0118, "plate: lattice spacing of the spikes (nearest-spike distance)").positive().constant())
     .param(ParamSpec::float("spike_height", "m", 0.006, "plate: spike height").min(0.0));
     r.register_fn(info, |_p, _ctx| Ok(Box::new(MeshShape { last: None })));

@@ -64,7 +64,8 @@ impl Look {
             Material::Magnet => Surface {
                 albedo: Vec3::splat(0.02),
                 f0: Vec3::new(0.56, 0.57, 0.58),
-                roughness: 0.25,
+                // Brushed, but not so rough that 4 rays per pixel look grainy.
+                roughness: 0.08,
             },
             Material::MagnetNorth => Surface {
                 albedo: Vec3::new(0.55, 0.05, 0.04),

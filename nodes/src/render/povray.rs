@@ -11,7 +11,7 @@ use std::process::Command;
 use ferroflow_engine::prelude::*;
 use glam::Vec3;
 
-use super::shapes::vertex_normals;
+use super::shapes::unit_normals;
 use super::{View, relative_path, sheet, view_params};
 
 /// A POV-Ray vector in our (right-handed, z-up) coordinates.
@@ -117,30 +117,8 @@ pub(crate) fn scene_text(
 
 /// The fluid as a `mesh2` with vertex normals and the black glossy finish.
 fn write_mesh2(s: &mut String, mesh: &Mesh, ior: f64) -> Result<(), String> {
+    let normals = unit_normals(mesh)?;
     let n = mesh.vertices.len();
-    if let Some((i, t)) = mesh
-        .triangles
-        .iter()
-        .enumerate()
-        .find(|(_, t)| t.iter().any(|&k| k as usize >= n))
-    {
-        return Err(format!(
-            "triangle {i} {t:?} refers to a vertex beyond the {n} vertices"
-        ));
-    }
-    if !mesh.normals.is_empty() && mesh.normals.len() != n {
-        return Err(format!(
-            "mesh has {} normals for {n} vertices (expected none or one per vertex)",
-            mesh.normals.len()
-        ));
-    }
-    let computed;
-    let normals = if mesh.normals.is_empty() {
-        computed = vertex_normals(&mesh.vertices, &mesh.triangles);
-        &computed
-    } else {
-        &mesh.normals
-    };
     s.reserve(n * 80 + mesh.triangles.len() * 24);
     let _ = writeln!(
         s,
@@ -151,8 +129,8 @@ fn write_mesh2(s: &mut String, mesh: &Mesh, ior: f64) -> Result<(), String> {
         let _ = writeln!(s, "    {},", v(*p));
     }
     let _ = writeln!(s, "  }}\n  normal_vectors {{ {n},");
-    for p in normals {
-        let _ = writeln!(s, "    {},", v(p.try_normalize().unwrap_or(Vec3::Z)));
+    for p in &normals {
+        let _ = writeln!(s, "    {},", v(*p));
     }
     let _ = writeln!(s, "  }}\n  face_indices {{ {},", mesh.triangles.len());
     for t in &mesh.triangles {

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use super::bvh::Bvh;
 use super::camera::Camera;
 use super::material::{AMBIENT, Look, Material, Rng, basis, disk, fresnel, studio, to_srgb8};
-use super::shapes::vertex_normals;
+use super::shapes::unit_normals;
 
 /// Segments around a tessellated cylinder (dish, magnets).
 const SEGMENTS: u32 = 96;
@@ -72,32 +72,10 @@ struct Geometry {
 impl Geometry {
     /// Adds the fluid mesh, computing area-weighted vertex normals when it has none.
     fn add_mesh(&mut self, mesh: &Mesh, m: Material) -> Result<(), String> {
-        let n = mesh.vertices.len();
-        if !mesh.normals.is_empty() && mesh.normals.len() != n {
-            return Err(format!(
-                "mesh has {} normals for {n} vertices (expected none or one per vertex)",
-                mesh.normals.len()
-            ));
-        }
-        if let Some((i, t)) = mesh
-            .triangles
-            .iter()
-            .enumerate()
-            .find(|(_, t)| t.iter().any(|&k| k as usize >= n))
-        {
-            return Err(format!(
-                "triangle {i} {t:?} refers to a vertex beyond the {n} vertices"
-            ));
-        }
+        let normals = unit_normals(mesh)?;
         let base = self.vertices.len() as u32;
         self.vertices.extend_from_slice(&mesh.vertices);
-        let normals = if mesh.normals.is_empty() {
-            vertex_normals(&mesh.vertices, &mesh.triangles)
-        } else {
-            mesh.normals.clone()
-        };
-        self.normals
-            .extend(normals.iter().map(|v| v.try_normalize().unwrap_or(Vec3::Z)));
+        self.normals.extend(normals);
         self.triangles
             .extend(mesh.triangles.iter().map(|t| t.map(|k| k + base)));
         self.materials
@@ -105,47 +83,27 @@ impl Geometry {
         Ok(())
     }
 
-    /// A quad strip around `axis` through `base`: a tube of `radius` from
-    /// height `h0` to `h1`, normals outward or inward.
-    fn tube(
+    /// A band of quads around `axis` through `base` between the circle of
+    /// radius `a.0` at height `a.1` and that of radius `b.0` at height
+    /// `b.1`, with the normal `normal(radial direction)` everywhere: a tube
+    /// when the radii agree, an annulus (or disk) when the heights do.
+    fn band(
         &mut self,
         base: Vec3,
         axis: Vec3,
-        radius: f32,
-        h: (f32, f32),
-        outward: bool,
+        a: (f32, f32),
+        b: (f32, f32),
+        normal: impl Fn(Vec3) -> Vec3,
         m: Material,
     ) {
-        let (t, b) = basis(axis);
+        let (t, u) = basis(axis);
         let start = self.vertices.len() as u32;
         for i in 0..=SEGMENTS {
             let phi = i as f32 / SEGMENTS as f32 * std::f32::consts::TAU;
-            let radial = t * phi.cos() + b * phi.sin();
-            let n = if outward { radial } else { -radial };
-            for hh in [h.0, h.1] {
-                self.vertices.push(base + axis * hh + radial * radius);
-                self.normals.push(n);
-            }
-        }
-        for i in 0..SEGMENTS {
-            let k = start + 2 * i;
-            self.triangles.push([k, k + 2, k + 1]);
-            self.triangles.push([k + 1, k + 2, k + 3]);
-            self.materials.extend([m, m]);
-        }
-    }
-
-    /// An annulus (a disk when `r0 == 0`) at height `h` on `axis`, normal along ±axis.
-    fn annulus(&mut self, base: Vec3, axis: Vec3, h: f32, r: (f32, f32), up: bool, m: Material) {
-        let (t, b) = basis(axis);
-        let n = if up { axis } else { -axis };
-        let start = self.vertices.len() as u32;
-        for i in 0..=SEGMENTS {
-            let phi = i as f32 / SEGMENTS as f32 * std::f32::consts::TAU;
-            let radial = t * phi.cos() + b * phi.sin();
-            for rr in [r.0, r.1] {
-                self.vertices.push(base + axis * h + radial * rr);
-                self.normals.push(n);
+            let radial = t * phi.cos() + u * phi.sin();
+            for (r, h) in [a, b] {
+                self.vertices.push(base + axis * h + radial * r);
+                self.normals.push(normal(radial));
             }
         }
         for i in 0..SEGMENTS {
@@ -157,12 +115,13 @@ impl Geometry {
     }
 
     fn add_dish(&mut self, d: &Dish) {
-        let (c, z, r, w) = (d.center, Vec3::Z, d.radius, d.wall);
-        self.tube(c, z, r, (0.0, d.height), false, Material::Dish);
-        self.tube(c, z, r + w, (-w, d.height), true, Material::Dish);
-        self.annulus(c, z, d.height, (r, r + w), true, Material::Dish);
-        self.annulus(c, z, 0.0, (0.0, r), true, Material::Dish);
-        self.annulus(c, z, -w, (0.0, r + w), false, Material::Dish);
+        let (c, z, r, w, h) = (d.center, Vec3::Z, d.radius, d.wall, d.height);
+        let m = Material::Dish;
+        self.band(c, z, (r, 0.0), (r, h), |n| -n, m); // inner wall
+        self.band(c, z, (r + w, -w), (r + w, h), |n| n, m); // outer wall
+        self.band(c, z, (r, h), (r + w, h), |_| z, m); // rim
+        self.band(c, z, (0.0, 0.0), (r, 0.0), |_| z, m); // inner bottom
+        self.band(c, z, (0.0, -w), (r + w, -w), |_| -z, m); // outer bottom
     }
 
     /// A cylinder for each dipole or coil, its north face (towards the moment) red.
@@ -174,16 +133,31 @@ impl Geometry {
             let radius = if s.radius > 0.0 { s.radius } else { default.0 };
             let half = 0.5 * if s.length > 0.0 { s.length } else { default.1 };
             let a = s.axis();
-            self.tube(s.position, a, radius, (-half, half), true, Material::Magnet);
-            self.annulus(
-                s.position,
+            let p = s.position;
+            self.band(
+                p,
                 a,
-                half,
-                (0.0, radius),
-                true,
+                (radius, -half),
+                (radius, half),
+                |n| n,
+                Material::Magnet,
+            );
+            self.band(
+                p,
+                a,
+                (0.0, half),
+                (radius, half),
+                |_| a,
                 Material::MagnetNorth,
             );
-            self.annulus(s.position, a, -half, (0.0, radius), false, Material::Magnet);
+            self.band(
+                p,
+                a,
+                (0.0, -half),
+                (radius, -half),
+                |_| -a,
+                Material::Magnet,
+            );
         }
     }
 }

@@ -23,6 +23,33 @@ pub fn vertex_normals(vertices: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Vec3> {
         .collect()
 }
 
+/// Checks that `mesh`'s triangles refer to its vertices and its normals
+/// match them; returns its unit vertex normals (computed when it has none).
+pub fn unit_normals(mesh: &Mesh) -> Result<Vec<Vec3>, String> {
+    let n = mesh.vertices.len();
+    if let Some((i, t)) = mesh
+        .triangles
+        .iter()
+        .enumerate()
+        .find(|(_, t)| t.iter().any(|&k| k as usize >= n))
+    {
+        return Err(format!(
+            "triangle {i} {t:?} refers to a vertex beyond the {n} vertices"
+        ));
+    }
+    match mesh.normals.len() {
+        0 => Ok(vertex_normals(&mesh.vertices, &mesh.triangles)),
+        k if k == n => Ok(mesh
+            .normals
+            .iter()
+            .map(|v| v.try_normalize().unwrap_or(Vec3::Z))
+            .collect()),
+        k => Err(format!(
+            "mesh has {k} normals for {n} vertices (expected none or one per vertex)"
+        )),
+    }
+}
+
 /// A latitude–longitude sphere with exact normals, `slices` around and
 /// `stacks` from pole to pole (outward, counter-clockwise).
 pub fn uv_sphere(center: Vec3, radius: f32, slices: u32, stacks: u32) -> Mesh {

@@ -294,4 +294,36 @@ mod tests {
         let e = scene_text(Some(&mesh), None, &view, 1.5).unwrap_err();
         assert!(e.contains("triangle 0"), "{e}");
     }
+
+    #[test]
+    fn scene_with_magnets_and_dish_renders_with_povray_when_installed() {
+        let Some(povray) = sheet::on_path("povray") else {
+            eprintln!(
+                "povray is not on the PATH: this scene was NOT rendered (tests/render.rs installs it)"
+            );
+            return;
+        };
+        let p = super::super::default_params("{width: 64, height: 48}").unwrap();
+        let view = View::at(&p, 0.0).unwrap();
+        let magnets = Magnets {
+            sources: vec![FieldSource {
+                kind: SourceKind::Dipole,
+                label: "magnet/0".into(),
+                position: Vec3::new(0.0, 0.0, -0.03),
+                moment: Vec3::new(0.0, 0.0, 3.0),
+                field: Vec3::ZERO,
+                length: 0.0,
+                radius: 0.0,
+            }],
+        };
+        let mut mesh = uv_sphere(Vec3::new(0.0, 0.0, 0.01), 0.01, 16, 8);
+        mesh.normals.clear();
+        let text = scene_text(Some(&mesh), Some(&magnets), &view, 1.5).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let pov = dir.path().join("scene.pov");
+        std::fs::write(&pov, text).unwrap();
+        let png = run_povray(&povray, &pov, 64, 48).unwrap();
+        let img = sheet::read_png(&png).unwrap();
+        assert_eq!((img.width, img.height), (64, 48));
+    }
 }

@@ -6,5 +6,6 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod render;
 mod scheduler;
 mod validation;

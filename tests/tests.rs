@@ -7,5 +7,6 @@ mod test_nodes;
 
 mod cli;
 mod plugins;
+mod render;
 mod scheduler;
 mod validation;

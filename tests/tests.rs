@@ -6,6 +6,7 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod plugins;
 mod render;
 mod scheduler;
 mod validation;

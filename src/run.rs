@@ -37,11 +37,21 @@ pub struct RunArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Load node types from a plugin library (repeatable).
+    #[arg(long = "plugin", value_name = "PATH")]
+    pub plugins: Vec<PathBuf>,
 }
 
 /// The registry of every node type the CLI knows.
 pub fn registry() -> Registry {
     ferroflow_nodes::registry()
+}
+
+/// The built-in node types plus those of the `--plugin` libraries.
+pub fn registry_with_plugins(plugins: &[PathBuf]) -> Result<Registry> {
+    let mut r = registry();
+    ferroflow_engine::plugin::load_into(plugins, &mut r).context("cannot load --plugin")?;
+    Ok(r)
 }
 
 fn load(path: &Path, set: &[String], registry: &Registry) -> Result<Graph> {
@@ -87,21 +97,19 @@ impl Observer for Progress {
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let _log = crate::logging::init(args.trace.as_deref());
-    let registry = registry();
-    let mut set = args.set.clone();
+    let registry = registry_with_plugins(&args.plugins)?;
+    let mut graph = load(&args.graph, &args.set, &registry)?;
+    // --steps / --duration replace whichever of the two the file gave.
     if let Some(n) = args.steps {
-        set.push(format!("clock.steps={n}"));
-    }
-    if let Some(d) = args.duration {
-        set.push(format!("clock.duration={d}"));
-    }
-    let mut graph = load(&args.graph, &set, &registry)?;
-    // --steps / --duration replace whichever the file gave.
-    if args.steps.is_some() {
+        graph.spec.clock.steps = Some(n);
         graph.spec.clock.duration = None;
     }
-    if args.duration.is_some() {
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d >= 0.0) {
+            bail!("--duration must be a number of seconds >= 0, got {d}");
+        }
         graph.spec.clock.steps = None;
+        graph.spec.clock.duration = Some(d);
     }
     let steps = graph.spec.clock.total_steps();
     if steps == 0 {
@@ -191,8 +199,8 @@ fn print_summary(report: &RunReport, wall: f64) {
     }
 }
 
-pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
-    let registry = registry();
+pub fn validate(graphs: &[PathBuf], set: &[String], plugins: &[PathBuf]) -> Result<ExitCode> {
+    let registry = registry_with_plugins(plugins)?;
     let mut ok = true;
     for g in graphs {
         let result = load_graph(g, set, &registry)
@@ -218,8 +226,8 @@ pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
     })
 }
 
-pub fn nodes(json: bool) -> Result<ExitCode> {
-    let registry = registry();
+pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
+    let registry = registry_with_plugins(plugins)?;
     let infos = registry.infos();
     if json {
         println!("{}", serde_json::to_string_pretty(&infos)?);

@@ -3,6 +3,11 @@
 //! Each area of the project adds a module here.
 
 mod support;
+mod test_nodes;
 
 mod cli;
+mod plugins;
+mod render;
+mod scheduler;
 mod surface;
+mod validation;

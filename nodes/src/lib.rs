@@ -4,6 +4,7 @@ use ferroflow_engine::node::Registry;
 
 pub mod export;
 pub mod lattice;
+pub mod render;
 pub mod surface;
 
 /// A registry holding every built-in node type.
@@ -16,6 +17,7 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    render::register(r);
     surface::register(r);
     export::register(r);
 }

@@ -94,7 +94,8 @@ pub fn write_mesh(
 }
 
 struct ExportMesh {
-    dir: PathBuf,
+    /// Folder below the run's output directory.
+    folder: PathBuf,
     format: MeshFormat,
     frame: u64,
 }
@@ -104,16 +105,18 @@ impl Node for ExportMesh {
         let Some(mesh) = ctx.mesh("mesh") else {
             return Ok(()); // nothing produced yet (a slower upstream)
         };
+        // A run without an output directory (in memory, validation) writes nothing.
+        let Some(out) = ctx.out_dir() else {
+            return Ok(());
+        };
+        let dir = out.join(&self.folder);
         if self.frame == 0 {
-            std::fs::create_dir_all(&self.dir).map_err(|e| {
-                NodeError::io(
-                    format!("cannot create mesh folder {}", self.dir.display()),
-                    e,
-                )
+            std::fs::create_dir_all(&dir).map_err(|e| {
+                NodeError::io(format!("cannot create mesh folder {}", dir.display()), e)
             })?;
         }
         self.frame += 1;
-        let path = self.dir.join(format!(
+        let path = dir.join(format!(
             "frame_{:04}.{}",
             self.frame,
             self.format.extension()
@@ -131,12 +134,12 @@ impl Node for ExportMesh {
 pub fn register(r: &mut Registry) {
     let info = NodeTypeInfo::new(
         "export_mesh",
-        "Writes each mesh it receives as a numbered file OUT/<folder>/frame_0001.<format> (binary PLY or OBJ), a sequence Blender, Houdini and ParaView import.",
+        "Writes each mesh it receives as a numbered file OUT/<folder>/frame_0001.<format> (binary PLY or OBJ), a sequence Blender, Houdini and ParaView import; writes nothing when the run has no output directory.",
     )
     .input(PortSpec::new("mesh", StreamType::Mesh, "the mesh to write").unit("m"))
     .param(ParamSpec::choice("format", &["ply", "obj"], "ply", "ply: binary little-endian PLY with normals; obj: Wavefront OBJ with normals").constant())
     .param(ParamSpec::string("folder", "meshes", "folder below the run's output directory").constant());
-    r.register_fn(info, |p, ctx| {
+    r.register_fn(info, |p, _ctx| {
         let folder = p.str("folder");
         if folder.is_empty()
             || Path::new(folder).is_absolute()
@@ -147,14 +150,8 @@ pub fn register(r: &mut Registry) {
                 format!("`{folder}` must be a non-empty relative path inside the output directory"),
             ));
         }
-        let Some(out) = &ctx.out_dir else {
-            return Err(NodeError::Failed(
-                "export_mesh needs a run output directory (run with --out or the default one)"
-                    .into(),
-            ));
-        };
         Ok(Box::new(ExportMesh {
-            dir: out.join(folder),
+            folder: PathBuf::from(folder),
             format: if p.str("format") == "obj" {
                 MeshFormat::Obj
             } else {

@@ -181,41 +181,53 @@ impl DensityGrid {
         out
     }
 
-    /// The values at the (BLOCK+1)³ vertices of block `key`'s cells: its own
-    /// vertices and the first layer of its upper neighbours. `None` when all
-    /// of them are the same constant (no surface can cross there).
+    /// Edge of the cube [`cell_values`](Self::cell_values) returns.
+    pub const HALO_CUBE: usize = BLOCK as usize + 3;
+
+    /// The values at the vertices of block `key`'s cells and one layer more
+    /// on every side (for central differences): local vertex offsets −1..=9,
+    /// stored at index offset + 1, x fastest. `None` when the cells' own
+    /// vertices (offsets 0..=8) are all one constant: no surface crosses there.
     pub fn cell_values(&self, key: IVec3) -> Option<Vec<f32>> {
-        const N: usize = BLOCK as usize + 1;
-        let mut fields: [Option<&BlockField>; 8] = [None; 8];
-        let mut any_band = false;
         let mut kinds = [0u8; 8]; // 0 missing, 1 interior, 2 band
-        for (n, f) in fields.iter_mut().enumerate() {
+        for (n, k) in kinds.iter_mut().enumerate() {
             let off = IVec3::new((n & 1) as i32, ((n >> 1) & 1) as i32, ((n >> 2) & 1) as i32);
-            *f = self.block(key + off);
-            kinds[n] = match f {
+            *k = match self.block(key + off) {
                 None => 0,
                 Some(BlockField::Interior) => 1,
-                Some(BlockField::Band(_)) => {
-                    any_band = true;
-                    2
-                }
+                Some(BlockField::Band(_)) => 2,
             };
         }
-        if !any_band && kinds.iter().all(|&k| k == kinds[0]) {
+        if kinds.iter().all(|&k| k == kinds[0] && k != 2) {
             return None;
         }
-        let b = BLOCK as usize;
+        const N: usize = DensityGrid::HALO_CUBE;
+        let mut fields: [Option<&BlockField>; 27] = [None; 27];
+        for (n, f) in fields.iter_mut().enumerate() {
+            let off = IVec3::new(
+                (n % 3) as i32 - 1,
+                ((n / 3) % 3) as i32 - 1,
+                (n / 9) as i32 - 1,
+            );
+            *f = self.block(key + off);
+        }
+        let b = BLOCK;
         let mut out = vec![0.0f32; N * N * N];
-        for z in 0..N {
-            for y in 0..N {
-                for x in 0..N {
-                    let n = (x / b) | ((y / b) << 1) | ((z / b) << 2);
-                    let v = match fields[n] {
+        for z in 0..N as i32 {
+            for y in 0..N as i32 {
+                for x in 0..N as i32 {
+                    let u = IVec3::new(x, y, z) - IVec3::ONE;
+                    let blk = u.div_euclid(IVec3::splat(b));
+                    let inner = u.rem_euclid(IVec3::splat(b));
+                    let n = (blk.x + 1) + 3 * (blk.y + 1) + 9 * (blk.z + 1);
+                    let v = match fields[n as usize] {
                         None => 0.0,
                         Some(BlockField::Interior) => self.interior_value,
-                        Some(BlockField::Band(vals)) => vals[(x % b) + b * ((y % b) + b * (z % b))],
+                        Some(BlockField::Band(vals)) => {
+                            vals[(inner.x + b * (inner.y + b * inner.z)) as usize]
+                        }
                     };
-                    out[x + N * (y + N * z)] = v;
+                    out[x as usize + N * (y as usize + N * z as usize)] = v;
                 }
             }
         }

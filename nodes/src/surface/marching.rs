@@ -162,13 +162,13 @@ fn edge_key(v: IVec3, axis: usize) -> u64 {
 /// area-weighted vertex normals pointing out of the fluid (towards lower φ).
 /// Cells whose value equals `iso` exactly count as outside.
 pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
-    const N: usize = BLOCK as usize + 1;
+    const N: usize = DensityGrid::HALO_CUBE;
     let table = case_table();
     let cube_edges = edges();
     let cell = grid.cell;
     let blocks = grid.blocks_to_mesh();
     // Per block: triangles as edge keys and the vertex of each referenced edge.
-    let parts: Vec<(Vec<[u64; 3]>, Vec<(u64, Vec3)>)> = blocks
+    let parts: Vec<(Vec<[u64; 3]>, Vec<(u64, Vec3, Vec3)>)> = blocks
         .par_iter()
         .map(|&key| {
             let mut tris = Vec::new();
@@ -177,7 +177,20 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
                 return (tris, verts);
             };
             let base = key * BLOCK;
-            let at = |p: IVec3| vals[p.x as usize + N * (p.y as usize + N * p.z as usize)];
+            // p in cell-vertex coordinates 0..=8 (the cube has a halo of one).
+            let at = |p: IVec3| {
+                let q = p + IVec3::ONE;
+                vals[q.x as usize + N * (q.y as usize + N * q.z as usize)]
+            };
+            // ∇φ at a grid vertex by central differences (per cell; the
+            // normal's scale does not matter).
+            let grad = |p: IVec3| {
+                Vec3::new(
+                    at(p + IVec3::X) - at(p - IVec3::X),
+                    at(p + IVec3::Y) - at(p - IVec3::Y),
+                    at(p + IVec3::Z) - at(p - IVec3::Z),
+                )
+            };
             for z in 0..BLOCK {
                 for y in 0..BLOCK {
                     for x in 0..BLOCK {
@@ -197,6 +210,7 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
                         for (pi, poly) in table[mask].iter().enumerate() {
                             let mut keys = [0u64; 13];
                             let mut centre = Vec3::ZERO;
+                            let mut centre_n = Vec3::ZERO;
                             for (slot, &e) in poly.edges.iter().enumerate() {
                                 let (c, axis) = cube_edges[e as usize];
                                 let (va, vb) = (cv[c], cv[c | (1 << axis)]);
@@ -207,13 +221,23 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
                                 p[axis] += s;
                                 keys[slot] = k;
                                 centre += p;
-                                verts.push((k, p * cell));
+                                // Outward normal: −∇φ, interpolated along the edge.
+                                let ca = o + corner(c);
+                                let cb = ca + corner(1 << axis);
+                                let nrm = -(grad(ca) * (1.0 - s) + grad(cb) * s);
+                                let nrm = nrm.normalize_or_zero();
+                                centre_n += nrm;
+                                verts.push((k, p * cell, nrm));
                             }
                             let n = poly.edges.len();
                             if poly.centre {
                                 // Axis 3 and the polygon's number: a key no edge has.
                                 keys[n] = edge_key(g0, 3) | ((pi as u64) << 62);
-                                verts.push((keys[n], centre / n as f32 * cell));
+                                verts.push((
+                                    keys[n],
+                                    centre / n as f32 * cell,
+                                    centre_n.normalize_or_zero(),
+                                ));
                             }
                             for t in poly.triangles() {
                                 tris.push(t.map(|i| keys[i]));
@@ -225,7 +249,8 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
             (tris, verts)
         })
         .collect();
-    let mut verts: Vec<(u64, Vec3)> = Vec::with_capacity(parts.iter().map(|p| p.1.len()).sum());
+    let mut verts: Vec<(u64, Vec3, Vec3)> =
+        Vec::with_capacity(parts.iter().map(|p| p.1.len()).sum());
     for p in &parts {
         verts.extend_from_slice(&p.1);
     }
@@ -244,7 +269,17 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
         })
         .collect();
     let vertices: Vec<Vec3> = verts.iter().map(|v| v.1).collect();
-    let normals = vertex_normals(&vertices, &triangles);
+    // Gradient normals; where the field is flat (a zero difference), the
+    // area-weighted normal of the vertex's triangles instead.
+    let mut normals: Vec<Vec3> = verts.iter().map(|v| v.2).collect();
+    if normals.iter().any(|n| *n == Vec3::ZERO) {
+        let fallback = vertex_normals(&vertices, &triangles);
+        for (n, f) in normals.iter_mut().zip(fallback) {
+            if *n == Vec3::ZERO {
+                *n = f;
+            }
+        }
+    }
     Mesh {
         vertices,
         normals,

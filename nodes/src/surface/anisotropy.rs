@@ -205,6 +205,7 @@ struct Sums {
 /// Adds LANES candidates (absolute coordinates; the particle at `xi`) to the sums;
 /// `full` adds the covariance and count.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)] // one call site; a struct would hide the hot loop's inputs
 fn add_lanes(
     s: &mut Sums,
     xi: Vec3,
@@ -393,12 +394,14 @@ pub fn symmetric_eigen(m: Mat3) -> ([f32; 3], Mat3) {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // A ← Jᵀ A J with the rotation J in the (p, q) plane.
+            #[allow(clippy::needless_range_loop)] // rows and columns of one matrix
             for k in 0..3 {
                 let akp = a[k][p];
                 let akq = a[k][q];
                 a[k][p] = c * akp - s * akq;
                 a[k][q] = s * akp + c * akq;
             }
+            #[allow(clippy::needless_range_loop)]
             for k in 0..3 {
                 let apk = a[p][k];
                 let aqk = a[q][k];
@@ -449,9 +452,9 @@ mod tests {
         let mut j = crate::surface::scenes::Jitter::new(1);
         let n = 8 * 40;
         let c = Candidates {
-            x: (0..n).map(|_| j.next() * 0.03).collect(),
-            y: (0..n).map(|_| j.next() * 0.03).collect(),
-            z: (0..n).map(|_| j.next() * 0.03).collect(),
+            x: (0..n).map(|_| j.uniform() * 0.03).collect(),
+            y: (0..n).map(|_| j.uniform() * 0.03).collect(),
+            z: (0..n).map(|_| j.uniform() * 0.03).collect(),
         };
         let xi = Vec3::new(0.001, -0.002, 0.003);
         // SAFETY: AVX2 is present, checked above.

@@ -158,6 +158,10 @@ fn edge_key(v: IVec3, axis: usize) -> u64 {
         | axis as u64
 }
 
+/// One block's output: triangles as edge keys, and (key, position, normal)
+/// of each vertex they use.
+type BlockPart = (Vec<[u64; 3]>, Vec<(u64, Vec3, Vec3)>);
+
 /// Extracts the surface `φ = iso` of `grid` as a closed triangle mesh with
 /// area-weighted vertex normals pointing out of the fluid (towards lower φ).
 /// Cells whose value equals `iso` exactly count as outside.
@@ -168,7 +172,7 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
     let cell = grid.cell;
     let blocks = grid.blocks_to_mesh();
     // Per block: triangles as edge keys and the vertex of each referenced edge.
-    let parts: Vec<(Vec<[u64; 3]>, Vec<(u64, Vec3, Vec3)>)> = blocks
+    let parts: Vec<BlockPart> = blocks
         .par_iter()
         .map(|&key| {
             let mut tris = Vec::new();
@@ -272,7 +276,7 @@ pub fn triangulate(grid: &DensityGrid, iso: f32) -> Mesh {
     // Gradient normals; where the field is flat (a zero difference), the
     // area-weighted normal of the vertex's triangles instead.
     let mut normals: Vec<Vec3> = verts.iter().map(|v| v.2).collect();
-    if normals.iter().any(|n| *n == Vec3::ZERO) {
+    if normals.contains(&Vec3::ZERO) {
         let fallback = vertex_normals(&vertices, &triangles);
         for (n, f) in normals.iter_mut().zip(fallback) {
             if *n == Vec3::ZERO {

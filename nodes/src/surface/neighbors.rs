@@ -144,7 +144,7 @@ impl CellList {
                     }
                 }
                 // Pad to whole chunks of PAD_TO with far points (weight 0).
-                while cand.x.len() % PAD_TO != 0 {
+                while !cand.x.len().is_multiple_of(PAD_TO) {
                     cand.x.push(FAR);
                     cand.y.push(FAR);
                     cand.z.push(FAR);

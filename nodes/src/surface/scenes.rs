@@ -19,7 +19,7 @@ impl Jitter {
         Jitter(seed)
     }
     /// The next number in [-1, 1).
-    pub fn next(&mut self) -> f32 {
+    pub fn uniform(&mut self) -> f32 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -29,7 +29,7 @@ impl Jitter {
     }
     /// A vector with components in [-a, a).
     pub fn vec(&mut self, a: f32) -> Vec3 {
-        Vec3::new(self.next(), self.next(), self.next()) * a
+        Vec3::new(self.uniform(), self.uniform(), self.uniform()) * a
     }
 }
 
@@ -104,11 +104,11 @@ pub fn dam_break_frame(n: usize, spacing: f32) -> Particles {
     // Droplets of 1–7 particles above the front's last third.
     while pos.len() < n {
         let centre = Vec3::new(
-            100.0 + 30.0 * (jit.next() + 1.0) * 0.5,
-            1.0 + 14.0 * (jit.next() + 1.0) * 0.5,
-            height(110.0) + 2.0 + 10.0 * (jit.next() + 1.0) * 0.5,
+            100.0 + 30.0 * (jit.uniform() + 1.0) * 0.5,
+            1.0 + 14.0 * (jit.uniform() + 1.0) * 0.5,
+            height(110.0) + 2.0 + 10.0 * (jit.uniform() + 1.0) * 0.5,
         );
-        let size = 1 + ((jit.next() + 1.0) * 3.5) as usize;
+        let size = 1 + ((jit.uniform() + 1.0) * 3.5) as usize;
         for d in [
             Vec3::ZERO,
             Vec3::X,

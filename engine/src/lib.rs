@@ -37,6 +37,8 @@
 pub mod graph;
 pub mod node;
 pub mod params;
+pub mod record;
+pub mod replay;
 pub mod run;
 pub mod schema;
 pub mod spec;

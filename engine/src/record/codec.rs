@@ -1,0 +1,829 @@
+//! Stream values to and from recorded messages.
+//!
+//! Particle-attached streams become `foxglove.PointCloud` (float32 packed
+//! fields `x`, `y`, `z`, then the stream's values), meshes
+//! `foxglove.SceneUpdate` (one entity holding a `TriangleListPrimitive`),
+//! images `foxglove.RawImage` (`rgb8`); magnets and metrics are JSON with an
+//! inline JSON Schema. Every encoding is exact: decoding gives back the very
+//! values that were recorded (float32 bit for bit, f64 metrics through
+//! shortest round-trip decimal).
+
+use std::collections::BTreeMap;
+
+use base64::Engine as _;
+use foxglove::messages::packed_element_field::NumericType;
+use foxglove::messages::{
+    Color, KeyValuePair, PackedElementField, Point3, PointCloud, Pose, Quaternion, RawImage,
+    SceneEntity, SceneUpdate, Timestamp, TriangleListPrimitive, Vector3,
+};
+use glam::Vec3;
+use prost::Message as _;
+
+use crate::stream::{
+    Image, Magnets, Mesh, Metrics, Particles, ScalarField, Stream, StreamType, VectorField,
+};
+
+/// Frame id of every recorded geometry (one world frame, metres).
+pub const WORLD_FRAME: &str = "world";
+/// Channel metadata key holding the stream type (`particles`).
+pub const META_STREAM_TYPE: &str = "ferroflow.stream_type";
+/// Channel metadata key holding the port's unit.
+pub const META_UNIT: &str = "ferroflow.unit";
+/// Channel metadata keys of a particles channel: spacing (m) and particle mass (kg).
+pub const META_SPACING: &str = "ferroflow.spacing";
+/// See [`META_SPACING`].
+pub const META_MASS: &str = "ferroflow.mass";
+/// Scene entity metadata key carrying mesh vertex normals (float32 LE, base64).
+pub const META_NORMALS: &str = "ferroflow.normals_f32le_base64";
+
+/// Why a message could not be encoded or decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum CodecError {
+    /// The protobuf bytes do not parse.
+    #[error("cannot decode {schema}: {source}")]
+    Protobuf {
+        /// Schema name.
+        schema: String,
+        /// The cause.
+        #[source]
+        source: prost::DecodeError,
+    },
+    /// The JSON does not parse.
+    #[error("cannot decode {what} JSON: {source}")]
+    Json {
+        /// Which stream.
+        what: &'static str,
+        /// The cause.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The message parses but does not hold what the stream type needs.
+    #[error("{0}")]
+    Shape(String),
+}
+
+/// The schema of a channel: name, encoding and data (a binary
+/// FileDescriptorSet for protobuf, a JSON Schema for json).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SchemaDesc {
+    /// `foxglove.PointCloud`, `ferroflow.Metrics`, ...
+    pub name: String,
+    /// `protobuf` or `jsonschema`.
+    pub encoding: String,
+    /// Schema data.
+    pub data: Vec<u8>,
+    /// Message encoding: `protobuf` or `json`.
+    pub message_encoding: String,
+}
+
+fn foxglove_schema<T: foxglove::Encode>() -> SchemaDesc {
+    let s = T::get_schema().expect("well-known Foxglove types carry their schema");
+    SchemaDesc {
+        name: s.name,
+        encoding: s.encoding,
+        data: s.data.into_owned(),
+        message_encoding: T::get_message_encoding(),
+    }
+}
+
+/// Schema for a stream value. For metrics the schema lists the value's names,
+/// so a plot panel sees them; for the other types it depends on the type alone.
+pub fn schema_for(value: &Stream) -> SchemaDesc {
+    match value {
+        Stream::Particles(_) | Stream::ScalarField(_) | Stream::VectorField(_) => {
+            foxglove_schema::<PointCloud>()
+        }
+        Stream::Mesh(_) => foxglove_schema::<SceneUpdate>(),
+        Stream::Image(_) => foxglove_schema::<RawImage>(),
+        Stream::Magnets(_) => json_schema("ferroflow.Magnets", magnets_schema()),
+        Stream::Metrics(m) => json_schema("ferroflow.Metrics", metrics_schema(m)),
+    }
+}
+
+fn json_schema(name: &str, schema: serde_json::Value) -> SchemaDesc {
+    SchemaDesc {
+        name: name.into(),
+        encoding: "jsonschema".into(),
+        data: serde_json::to_vec(&schema).expect("a JSON value serializes"),
+        message_encoding: "json".into(),
+    }
+}
+
+fn vec3_schema(doc: &str) -> serde_json::Value {
+    serde_json::json!({
+        "type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+        "description": doc
+    })
+}
+
+/// Inline (no `$ref`), no null types: what Foxglove and Lichtblick accept.
+fn magnets_schema() -> serde_json::Value {
+    serde_json::json!({
+        "title": "ferroflow.Magnets",
+        "description": "Field sources acting at this step (SI units)",
+        "type": "object",
+        "properties": {
+            "sources": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "kind": {"type": "string", "enum": ["dipole", "uniform", "coil"]},
+                        "label": {"type": "string"},
+                        "position": vec3_schema("centre, m"),
+                        "moment": vec3_schema("dipole-equivalent moment, A·m²"),
+                        "field": vec3_schema("uniform field, A/m"),
+                        "length": {"type": "number", "description": "length along the axis, m"},
+                        "radius": {"type": "number", "description": "radius, m"}
+                    },
+                    "required": ["kind", "label", "position", "moment", "field", "length", "radius"]
+                }
+            }
+        },
+        "required": ["sources"]
+    })
+}
+
+fn metrics_schema(m: &Metrics) -> serde_json::Value {
+    let mut props = serde_json::Map::new();
+    for (name, _) in &m.values {
+        props.insert(name.clone(), serde_json::json!({"type": "number"}));
+    }
+    let names: Vec<&str> = m.values.iter().map(|(n, _)| n.as_str()).collect();
+    serde_json::json!({
+        "title": "ferroflow.Metrics",
+        "type": "object",
+        "properties": props,
+        "required": names
+    })
+}
+
+/// Simulation time in nanoseconds (log and publish time of a message).
+pub fn time_ns(time: f64) -> u64 {
+    (time * 1e9).round().max(0.0) as u64
+}
+
+fn timestamp(ns: u64) -> Timestamp {
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+fn identity_pose() -> Pose {
+    Pose {
+        position: Some(Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        }),
+        orientation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }),
+    }
+}
+
+/// Point-cloud field names of a particle-attached value, in packing order.
+pub fn point_fields(value: &Stream) -> Vec<String> {
+    let mut names: Vec<String> = ["x", "y", "z"].iter().map(|s| s.to_string()).collect();
+    let vector = |names: &mut Vec<String>, n: &str| {
+        for c in ["x", "y", "z"] {
+            names.push(format!("{n}_{c}"));
+        }
+    };
+    match value {
+        Stream::Particles(p) => {
+            vector(&mut names, "velocity");
+            if !p.densities.is_empty() {
+                names.push("density".into());
+            }
+            if !p.pressures.is_empty() {
+                names.push("pressure".into());
+            }
+        }
+        Stream::ScalarField(f) => names.push(f.name.clone()),
+        Stream::VectorField(f) => vector(&mut names, &f.name),
+        _ => {}
+    }
+    names
+}
+
+/// Packs float32 columns point by point, little-endian.
+fn pack(columns: &[&[f32]], n: usize) -> Vec<u8> {
+    let mut data = Vec::with_capacity(n * columns.len() * 4);
+    for i in 0..n {
+        for c in columns {
+            data.extend_from_slice(&c[i].to_le_bytes());
+        }
+    }
+    data
+}
+
+fn split(v: &[Vec3]) -> [Vec<f32>; 3] {
+    [
+        v.iter().map(|p| p.x).collect(),
+        v.iter().map(|p| p.y).collect(),
+        v.iter().map(|p| p.z).collect(),
+    ]
+}
+
+fn point_cloud(ns: u64, value: &Stream) -> Result<PointCloud, CodecError> {
+    let names = point_fields(value);
+    let (n, columns): (usize, Vec<Vec<f32>>) = match value {
+        Stream::Particles(p) => {
+            let n = p.len();
+            check_len("velocities", p.velocities.len(), n)?;
+            let mut c: Vec<Vec<f32>> = split(&p.positions).into();
+            c.extend(split(&p.velocities));
+            if !p.densities.is_empty() {
+                check_len("densities", p.densities.len(), n)?;
+                c.push(p.densities.clone());
+            }
+            if !p.pressures.is_empty() {
+                check_len("pressures", p.pressures.len(), n)?;
+                c.push(p.pressures.clone());
+            }
+            (n, c)
+        }
+        Stream::ScalarField(f) => {
+            check_len(&f.name, f.values.len(), f.positions.len())?;
+            let mut c: Vec<Vec<f32>> = split(&f.positions).into();
+            c.push(f.values.clone());
+            (f.positions.len(), c)
+        }
+        Stream::VectorField(f) => {
+            check_len(&f.name, f.values.len(), f.positions.len())?;
+            let mut c: Vec<Vec<f32>> = split(&f.positions).into();
+            c.extend(split(&f.values));
+            (f.positions.len(), c)
+        }
+        _ => unreachable!("point_cloud is only called for particle-attached streams"),
+    };
+    let cols: Vec<&[f32]> = columns.iter().map(|c| c.as_slice()).collect();
+    Ok(PointCloud {
+        timestamp: Some(timestamp(ns)),
+        frame_id: WORLD_FRAME.into(),
+        pose: Some(identity_pose()),
+        point_stride: 4 * names.len() as u32,
+        fields: names
+            .into_iter()
+            .enumerate()
+            .map(|(i, name)| PackedElementField {
+                name,
+                offset: 4 * i as u32,
+                r#type: NumericType::Float32 as i32,
+            })
+            .collect(),
+        data: pack(&cols, n).into(),
+    })
+}
+
+fn check_len(what: &str, got: usize, want: usize) -> Result<(), CodecError> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(CodecError::Shape(format!(
+            "`{what}` has {got} values for {want} points"
+        )))
+    }
+}
+
+/// Encodes `value` at simulation time `ns` (nanoseconds) as message bytes
+/// in the encoding of [`schema_for`]. `entity_id` names a mesh's scene entity.
+pub fn encode(value: &Stream, ns: u64, entity_id: &str) -> Result<Vec<u8>, CodecError> {
+    let bytes = match value {
+        Stream::Particles(_) | Stream::ScalarField(_) | Stream::VectorField(_) => {
+            point_cloud(ns, value)?.encode_to_vec()
+        }
+        Stream::Mesh(m) => scene_update(ns, m, entity_id)?.encode_to_vec(),
+        Stream::Image(img) => {
+            let want = img.width as usize * img.height as usize * 3;
+            check_len("rgb", img.rgb.len(), want)?;
+            RawImage {
+                timestamp: Some(timestamp(ns)),
+                frame_id: "camera".into(),
+                width: img.width,
+                height: img.height,
+                encoding: "rgb8".into(),
+                step: img.width * 3,
+                data: img.rgb.clone().into(),
+            }
+            .encode_to_vec()
+        }
+        Stream::Magnets(m) => serde_json::to_vec(m).expect("magnets serialize"),
+        Stream::Metrics(m) => metrics_json(m).into_bytes(),
+    };
+    Ok(bytes)
+}
+
+fn scene_update(ns: u64, m: &Mesh, entity_id: &str) -> Result<SceneUpdate, CodecError> {
+    let mut metadata = Vec::new();
+    if !m.normals.is_empty() {
+        check_len("normals", m.normals.len(), m.vertices.len())?;
+        let mut raw = Vec::with_capacity(m.normals.len() * 12);
+        for n in &m.normals {
+            for c in n.to_array() {
+                raw.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        metadata.push(KeyValuePair {
+            key: META_NORMALS.into(),
+            value: base64::engine::general_purpose::STANDARD.encode(raw),
+        });
+    }
+    let n = m.vertices.len() as u32;
+    if let Some(t) = m.triangles.iter().find(|t| t.iter().any(|&i| i >= n)) {
+        return Err(CodecError::Shape(format!(
+            "triangle {t:?} refers past the {n} vertices"
+        )));
+    }
+    let tri = TriangleListPrimitive {
+        pose: Some(identity_pose()),
+        points: m
+            .vertices
+            .iter()
+            .map(|v| Point3 {
+                x: v.x as f64,
+                y: v.y as f64,
+                z: v.z as f64,
+            })
+            .collect(),
+        // A ferrofluid black with a hint of blue, opaque.
+        color: Some(Color {
+            r: 0.08,
+            g: 0.09,
+            b: 0.12,
+            a: 1.0,
+        }),
+        colors: Vec::new(),
+        indices: m.triangles.iter().flatten().copied().collect(),
+    };
+    Ok(SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![SceneEntity {
+            timestamp: Some(timestamp(ns)),
+            frame_id: WORLD_FRAME.into(),
+            id: entity_id.into(),
+            metadata,
+            triangles: vec![tri],
+            ..Default::default()
+        }],
+    })
+}
+
+/// Metrics as one JSON object, names in their order.
+fn metrics_json(m: &Metrics) -> String {
+    let mut s = String::from("{");
+    for (i, (name, v)) in m.values.iter().enumerate() {
+        if i > 0 {
+            s.push(',');
+        }
+        s.push_str(&serde_json::to_string(name).expect("a string serializes"));
+        s.push(':');
+        s.push_str(&serde_json::to_string(v).expect("a finite f64 serializes"));
+    }
+    s.push('}');
+    s
+}
+
+/// Decodes message bytes of a channel carrying `ty`. `meta` is the channel's
+/// metadata (particles keep spacing and mass there).
+pub fn decode(
+    ty: StreamType,
+    data: &[u8],
+    meta: &BTreeMap<String, String>,
+) -> Result<Stream, CodecError> {
+    let proto = |schema: &str, e| CodecError::Protobuf {
+        schema: schema.into(),
+        source: e,
+    };
+    Ok(match ty {
+        StreamType::Particles | StreamType::ScalarField | StreamType::VectorField => {
+            let pc = PointCloud::decode(data).map_err(|e| proto("foxglove.PointCloud", e))?;
+            decode_points(ty, &pc, meta)?
+        }
+        StreamType::Mesh => {
+            let su = SceneUpdate::decode(data).map_err(|e| proto("foxglove.SceneUpdate", e))?;
+            decode_mesh(&su)?.into()
+        }
+        StreamType::Image => {
+            let img = RawImage::decode(data).map_err(|e| proto("foxglove.RawImage", e))?;
+            if img.encoding != "rgb8" || img.step != img.width * 3 {
+                return Err(CodecError::Shape(format!(
+                    "image has encoding `{}` and step {}; expected rgb8 with step {}",
+                    img.encoding,
+                    img.step,
+                    img.width * 3
+                )));
+            }
+            Image {
+                width: img.width,
+                height: img.height,
+                rgb: img.data.to_vec(),
+            }
+            .into()
+        }
+        StreamType::Magnets => serde_json::from_slice::<Magnets>(data)
+            .map_err(|source| CodecError::Json {
+                what: "magnets",
+                source,
+            })?
+            .into(),
+        StreamType::Metrics => serde_json::from_slice::<OrderedMetrics>(data)
+            .map_err(|source| CodecError::Json {
+                what: "metrics",
+                source,
+            })?
+            .0
+            .into(),
+    })
+}
+
+fn decode_points(
+    ty: StreamType,
+    pc: &PointCloud,
+    meta: &BTreeMap<String, String>,
+) -> Result<Stream, CodecError> {
+    let k = pc.fields.len();
+    let stride = pc.point_stride as usize;
+    for (i, f) in pc.fields.iter().enumerate() {
+        if f.offset as usize != 4 * i || f.r#type != NumericType::Float32 as i32 {
+            return Err(CodecError::Shape(format!(
+                "point field `{}` is not packed float32 at offset {}",
+                f.name,
+                4 * i
+            )));
+        }
+    }
+    if stride != 4 * k || k < 3 || pc.data.len() % stride != 0 {
+        return Err(CodecError::Shape(format!(
+            "point cloud with {k} fields, stride {stride} and {} bytes is not ferroflow's packing",
+            pc.data.len()
+        )));
+    }
+    let n = pc.data.len() / stride;
+    let col = |j: usize| -> Vec<f32> {
+        (0..n)
+            .map(|i| {
+                let o = i * stride + 4 * j;
+                f32::from_le_bytes(pc.data[o..o + 4].try_into().expect("4 bytes"))
+            })
+            .collect()
+    };
+    let vec_at = |j: usize| -> Vec<Vec3> {
+        let (a, b, c) = (col(j), col(j + 1), col(j + 2));
+        (0..n).map(|i| Vec3::new(a[i], b[i], c[i])).collect()
+    };
+    let names: Vec<&str> = pc.fields.iter().map(|f| f.name.as_str()).collect();
+    let positions = vec_at(0);
+    Ok(match ty {
+        StreamType::Particles => {
+            let find = |name: &str| names.iter().position(|n| *n == name);
+            let velocities = match find("velocity_x") {
+                Some(j) => vec_at(j),
+                None => vec![Vec3::ZERO; n],
+            };
+            let float =
+                |key: &str| -> f32 { meta.get(key).and_then(|s| s.parse().ok()).unwrap_or(0.0) };
+            Particles {
+                positions,
+                velocities,
+                densities: find("density").map(col).unwrap_or_default(),
+                pressures: find("pressure").map(col).unwrap_or_default(),
+                spacing: float(META_SPACING),
+                mass: float(META_MASS),
+            }
+            .into()
+        }
+        StreamType::ScalarField => {
+            if k != 4 {
+                return Err(CodecError::Shape(format!(
+                    "a scalar field has fields x, y, z, value; found {names:?}"
+                )));
+            }
+            ScalarField {
+                name: names[3].to_string(),
+                positions,
+                values: col(3),
+            }
+            .into()
+        }
+        _ => {
+            let name = names
+                .get(3)
+                .and_then(|n| n.strip_suffix("_x"))
+                .filter(|_| k == 6)
+                .ok_or_else(|| {
+                    CodecError::Shape(format!(
+                        "a vector field has fields x, y, z, NAME_x, NAME_y, NAME_z; found {names:?}"
+                    ))
+                })?;
+            VectorField {
+                name: name.to_string(),
+                positions,
+                values: vec_at(3),
+            }
+            .into()
+        }
+    })
+}
+
+fn decode_mesh(su: &SceneUpdate) -> Result<Mesh, CodecError> {
+    let shape = |m: &str| CodecError::Shape(m.to_string());
+    let entity = su
+        .entities
+        .first()
+        .ok_or_else(|| shape("scene update has no entity"))?;
+    let tri = entity
+        .triangles
+        .first()
+        .ok_or_else(|| shape("scene entity has no triangle list"))?;
+    if tri.indices.len() % 3 != 0 {
+        return Err(shape("triangle list indices are not a multiple of 3"));
+    }
+    let vertices: Vec<Vec3> = tri
+        .points
+        .iter()
+        .map(|p| Vec3::new(p.x as f32, p.y as f32, p.z as f32))
+        .collect();
+    let mut normals = Vec::new();
+    if let Some(kv) = entity.metadata.iter().find(|kv| kv.key == META_NORMALS) {
+        let raw = base64::engine::general_purpose::STANDARD
+            .decode(&kv.value)
+            .map_err(|e| CodecError::Shape(format!("mesh normals are not base64: {e}")))?;
+        if raw.len() != vertices.len() * 12 {
+            return Err(shape("mesh normals do not match the vertices"));
+        }
+        normals = raw
+            .chunks_exact(12)
+            .map(|c| {
+                let f = |o: usize| f32::from_le_bytes(c[o..o + 4].try_into().expect("4 bytes"));
+                Vec3::new(f(0), f(4), f(8))
+            })
+            .collect();
+    }
+    Ok(Mesh {
+        vertices,
+        normals,
+        triangles: tri
+            .indices
+            .chunks_exact(3)
+            .map(|t| [t[0], t[1], t[2]])
+            .collect(),
+    })
+}
+
+/// Metrics read from a JSON object, keeping the names' order.
+struct OrderedMetrics(Metrics);
+
+impl<'de> serde::Deserialize<'de> for OrderedMetrics {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = OrderedMetrics;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an object of named numbers")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut a: A,
+            ) -> Result<Self::Value, A::Error> {
+                let mut m = Metrics::default();
+                while let Some((k, v)) = a.next_entry::<String, f64>()? {
+                    m.push(k, v);
+                }
+                Ok(OrderedMetrics(m))
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stream::{FieldSource, SourceKind};
+
+    fn meta_for(p: &Particles) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            (META_SPACING.to_string(), p.spacing.to_string()),
+            (META_MASS.to_string(), p.mass.to_string()),
+        ])
+    }
+
+    fn round_trip(v: Stream, meta: &BTreeMap<String, String>) -> Stream {
+        let bytes = encode(&v, 1_500_000_000, "/n/p").expect("encodes");
+        decode(v.stream_type(), &bytes, meta).expect("decodes")
+    }
+
+    fn awkward_floats(n: usize) -> Vec<f32> {
+        // Subnormals, negative zero, extremes and fractions that decimal
+        // printing would round: float32 must survive bit for bit.
+        let specials = [
+            f32::MIN_POSITIVE / 3.0,
+            -0.0,
+            f32::MAX,
+            f32::MIN,
+            0.1,
+            1.0 / 3.0,
+        ];
+        (0..n)
+            .map(|i| {
+                specials
+                    .get(i)
+                    .copied()
+                    .unwrap_or(i as f32 * 1.000_001e-3 - 0.7)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn particles_round_trip_bit_exact() {
+        let f = awkward_floats(40);
+        let p = Particles {
+            positions: (0..10)
+                .map(|i| Vec3::new(f[i], f[i + 10], f[i + 20]))
+                .collect(),
+            velocities: (0..10).map(|i| Vec3::new(f[i + 30], -f[i], 2.0)).collect(),
+            densities: f[..10].to_vec(),
+            pressures: f[5..15].to_vec(),
+            spacing: 0.001 / 3.0,
+            mass: 1.0e-6 / 7.0,
+        };
+        let meta = meta_for(&p);
+        let back = round_trip(p.clone().into(), &meta);
+        let back = back.as_particles().expect("particles");
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let vbits = |v: &[Vec3]| {
+            v.iter()
+                .flat_map(|x| x.to_array())
+                .map(f32::to_bits)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(vbits(&back.positions), vbits(&p.positions));
+        assert_eq!(vbits(&back.velocities), vbits(&p.velocities));
+        assert_eq!(bits(&back.densities), bits(&p.densities));
+        assert_eq!(bits(&back.pressures), bits(&p.pressures));
+        assert_eq!(back.spacing.to_bits(), p.spacing.to_bits());
+        assert_eq!(back.mass.to_bits(), p.mass.to_bits());
+    }
+
+    #[test]
+    fn particles_without_density_omit_the_fields() {
+        let p = Particles {
+            positions: vec![Vec3::ONE],
+            velocities: vec![Vec3::ZERO],
+            ..Default::default()
+        };
+        assert_eq!(
+            point_fields(&p.clone().into()),
+            ["x", "y", "z", "velocity_x", "velocity_y", "velocity_z"]
+        );
+        let back = round_trip(p.clone().into(), &meta_for(&p));
+        assert_eq!(back.as_particles(), Some(&p));
+    }
+
+    #[test]
+    fn fields_round_trip_with_their_names() {
+        let pos = vec![Vec3::new(0.1, 0.2, 0.3), Vec3::new(-1.0, 2.5e-7, 3.0)];
+        let h = VectorField {
+            name: "h".into(),
+            positions: pos.clone(),
+            values: vec![Vec3::new(1e5, -2e4, 0.5), Vec3::splat(1.0 / 3.0)],
+        };
+        let fields = point_fields(&h.clone().into());
+        assert_eq!(fields, ["x", "y", "z", "h_x", "h_y", "h_z"]);
+        assert_eq!(
+            round_trip(h.clone().into(), &BTreeMap::new()).as_vector_field(),
+            Some(&h)
+        );
+        let s = ScalarField {
+            name: "density".into(),
+            positions: pos,
+            values: vec![1020.0, 0.1],
+        };
+        assert_eq!(
+            round_trip(s.clone().into(), &BTreeMap::new()).as_scalar_field(),
+            Some(&s)
+        );
+    }
+
+    #[test]
+    fn mesh_round_trips_with_normals() {
+        let m = Mesh {
+            vertices: vec![Vec3::ZERO, Vec3::X * 0.1, Vec3::Y / 3.0],
+            normals: vec![Vec3::Z, Vec3::Z, Vec3::new(0.6, 0.0, 0.8)],
+            triangles: vec![[0, 1, 2]],
+        };
+        assert_eq!(
+            round_trip(m.clone().into(), &BTreeMap::new()).as_mesh(),
+            Some(&m)
+        );
+        let bare = Mesh {
+            normals: vec![],
+            ..m
+        };
+        assert_eq!(
+            round_trip(bare.clone().into(), &BTreeMap::new()).as_mesh(),
+            Some(&bare)
+        );
+    }
+
+    #[test]
+    fn mesh_with_a_bad_index_is_refused() {
+        let m = Mesh {
+            vertices: vec![Vec3::ZERO],
+            normals: vec![],
+            triangles: vec![[0, 1, 2]],
+        };
+        let e = encode(&m.into(), 0, "/s/mesh").unwrap_err();
+        assert!(e.to_string().contains("refers past the 1 vertices"), "{e}");
+    }
+
+    #[test]
+    fn image_magnets_metrics_round_trip() {
+        let img = Image {
+            width: 2,
+            height: 1,
+            rgb: vec![1, 2, 3, 250, 251, 252],
+        };
+        assert_eq!(
+            round_trip(img.clone().into(), &BTreeMap::new()).as_image(),
+            Some(&img)
+        );
+        let mags = Magnets {
+            sources: vec![FieldSource {
+                kind: SourceKind::Dipole,
+                label: "magnet/0".into(),
+                position: Vec3::new(0.0, 0.0, -0.012),
+                moment: Vec3::new(0.0, 0.0, 3.0),
+                field: Vec3::ZERO,
+                length: 0.02,
+                radius: 1.0 / 300.0,
+            }],
+        };
+        assert_eq!(
+            round_trip(mags.clone().into(), &BTreeMap::new()).as_magnets(),
+            Some(&mags)
+        );
+        let mut m = Metrics::default();
+        m.push("z_last", 0.1 + 0.2);
+        m.push("a_first", -1e-300);
+        m.push("count", 3.0);
+        let bytes = encode(&m.clone().into(), 0, "").unwrap();
+        assert_eq!(
+            String::from_utf8(bytes).unwrap(),
+            r#"{"z_last":0.30000000000000004,"a_first":-1e-300,"count":3.0}"#
+        );
+        assert_eq!(
+            round_trip(m.clone().into(), &BTreeMap::new()).as_metrics(),
+            Some(&m)
+        );
+    }
+
+    #[test]
+    fn schemas_have_viewer_names_and_no_refs() {
+        let pc: Stream = Particles::default().into();
+        let s = schema_for(&pc);
+        assert_eq!(
+            (s.name.as_str(), s.encoding.as_str()),
+            ("foxglove.PointCloud", "protobuf")
+        );
+        let fds = prost_types::FileDescriptorSet::decode(s.data.as_slice())
+            .expect("binary FileDescriptorSet");
+        assert!(fds.file.iter().any(|f| f.package() == "foxglove"));
+        assert_eq!(
+            schema_for(&Mesh::default().into()).name,
+            "foxglove.SceneUpdate"
+        );
+        assert_eq!(
+            schema_for(&Image::default().into()).name,
+            "foxglove.RawImage"
+        );
+        let mut m = Metrics::default();
+        m.push("kinetic_energy", 1.0);
+        for v in [Stream::from(m), Magnets::default().into()] {
+            let s = schema_for(&v);
+            assert_eq!(
+                (s.encoding.as_str(), s.message_encoding.as_str()),
+                ("jsonschema", "json")
+            );
+            let text = String::from_utf8(s.data).unwrap();
+            assert!(!text.contains("$ref") && !text.contains("null"), "{text}");
+        }
+    }
+
+    #[test]
+    fn mismatched_lengths_are_refused() {
+        let f = VectorField {
+            name: "h".into(),
+            positions: vec![Vec3::ZERO; 2],
+            values: vec![Vec3::ZERO],
+        };
+        let e = encode(&f.into(), 0, "").unwrap_err();
+        assert!(
+            e.to_string().contains("`h` has 1 values for 2 points"),
+            "{e}"
+        );
+    }
+}

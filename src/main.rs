@@ -1,7 +1,10 @@
 //! `ferroflow`: the command line. It only wires the crates together.
 
 mod bench;
+mod inspect;
 mod logging;
+mod record;
+mod replay;
 mod run;
 
 use std::path::PathBuf;
@@ -40,6 +43,10 @@ enum Command {
     Schema,
     /// Run the fixed benchmark scenes and print their timings.
     Bench(bench::BenchArgs),
+    /// Describe a recording: graph, channels, schemas, counts, time range, sizes.
+    Inspect(inspect::InspectArgs),
+    /// Re-run chosen nodes of a recording on its recorded inputs.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +57,8 @@ fn main() -> ExitCode {
         Command::Nodes { json } => run::nodes(json),
         Command::Schema => run::schema(),
         Command::Bench(args) => bench::bench(args),
+        Command::Inspect(args) => inspect::inspect(args),
+        Command::Replay(args) => replay::replay(args),
     };
     match result {
         Ok(code) => code,

@@ -37,6 +37,13 @@ pub struct RunArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Do not record the run's streams to DIR/run.mcap.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Make the recording readable after a crash at the first step end past
+    /// this many MB of new messages (0 = after every step).
+    #[arg(long, value_name = "MB", default_value_t = 1.0)]
+    pub flush_mb: f64,
 }
 
 /// The registry of every node type the CLI knows.
@@ -142,10 +149,30 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         .progress_chars("=> "),
     );
     let mut progress = Progress { bar };
+    let mut recorder = if args.no_record {
+        None
+    } else {
+        Some(crate::record::start(
+            engine.graph(),
+            steps,
+            &out_dir,
+            args.flush_mb,
+            0,
+        )?)
+    };
     let started = Instant::now();
-    let result = engine.run(steps, &mut [&mut progress], &cancel);
+    let result = {
+        let mut observers: Vec<&mut dyn Observer> = Vec::new();
+        if let Some(r) = recorder.as_mut() {
+            observers.push(r);
+        }
+        observers.push(&mut progress);
+        engine.run(steps, &mut observers, &cancel)
+    };
     progress.bar.finish_and_clear();
+    let recording = crate::record::finish(recorder, result.as_ref().ok());
     let report = result.with_context(|| format!("run of {} stopped", args.graph.display()))?;
+    recording?;
     write_summary(&report, &out_dir)?;
     print_summary(&report, started.elapsed().as_secs_f64());
     if report.cancelled {

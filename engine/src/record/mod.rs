@@ -213,10 +213,7 @@ enum Job {
         value: Arc<Stream>,
     },
     StepEnd,
-    Finish {
-        steps: u64,
-        cancelled: bool,
-    },
+    Finish(Option<(u64, bool)>),
 }
 
 #[derive(Clone)]
@@ -292,11 +289,13 @@ impl Recorder {
         &self.path
     }
 
-    /// Writes the end record, finishes the file (chunk indexes, summary) and
-    /// returns what it holds, or the first error of the writer thread.
-    pub fn finish(mut self, steps: u64, cancelled: bool) -> Result<RecordSummary, RecordError> {
+    /// Writes the end record (`end` = steps completed and whether the run was
+    /// interrupted; `None` after a failed run), finishes the file (chunk
+    /// indexes, summary) and returns what it holds, or the first error of the
+    /// writer thread.
+    pub fn finish(mut self, end: Option<(u64, bool)>) -> Result<RecordSummary, RecordError> {
         if let Some(tx) = self.tx.take() {
-            let _ = tx.send(Job::Finish { steps, cancelled });
+            let _ = tx.send(Job::Finish(end));
         }
         self.join()
     }
@@ -508,8 +507,8 @@ fn write_loop(
                     pending = 0;
                 }
             }
-            Job::Finish { steps, cancelled } => {
-                end = Some((steps, cancelled));
+            Job::Finish(e) => {
+                end = e;
                 break;
             }
         }

@@ -140,7 +140,8 @@ fn record(dir: &Path, yaml: &str, set: &[String], options: RecordOptions) -> Pat
     let report = engine
         .run(steps, &mut [&mut rec], &AtomicBool::new(false))
         .expect("run");
-    rec.finish(report.steps, report.cancelled).expect("finish");
+    rec.finish(Some((report.steps, report.cancelled)))
+        .expect("finish");
     path
 }
 
@@ -365,7 +366,7 @@ fn replay(
             &AtomicBool::new(false),
         )
         .expect("replay runs");
-    let summary = rec.finish(report.steps, report.cancelled).unwrap();
+    let summary = rec.finish(Some((report.steps, report.cancelled))).unwrap();
     (setup, summary, report)
 }
 

@@ -1,0 +1,147 @@
+//! `ferroflow replay RUN.mcap`: re-run chosen nodes on recorded inputs.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use ferroflow_engine::replay::{ReplayOptions, prepare};
+use ferroflow_engine::run::Observer;
+
+/// Arguments of `ferroflow replay`.
+#[derive(Args)]
+pub struct ReplayArgs {
+    /// The recording to replay.
+    pub recording: PathBuf,
+    /// Nodes to run live (comma-separated ids); everything downstream of them runs live too.
+    #[arg(long, value_delimiter = ',', value_name = "IDS")]
+    pub recompute: Vec<String>,
+    /// Recompute only the named nodes, not what is downstream of them.
+    #[arg(long)]
+    pub only: bool,
+    /// Override a parameter: `node.param=value` (its node is recomputed); repeatable.
+    #[arg(long = "set", value_name = "K=V")]
+    pub set: Vec<String>,
+    /// Output directory of the replay's own recording (default `<recording dir>/replay/`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Compare every recomputed stream with the recording; exit 1 on a difference.
+    #[arg(long)]
+    pub verify: bool,
+    /// Start at this simulation time, s (recomputed nodes start fresh there).
+    #[arg(long, value_name = "T")]
+    pub from: Option<f64>,
+    /// Stop after this simulation time, s.
+    #[arg(long, value_name = "T")]
+    pub to: Option<f64>,
+    /// Do not record the replay.
+    #[arg(long)]
+    pub no_record: bool,
+    /// As for `run`: flush the replay's recording every MB (0 = every step).
+    #[arg(long, value_name = "MB", default_value_t = 1.0)]
+    pub flush_mb: f64,
+}
+
+pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
+    let registry = crate::run::registry();
+    let out_dir = args.out.clone().unwrap_or_else(|| {
+        args.recording
+            .parent()
+            .map(|p| p.join("replay"))
+            .unwrap_or_else(|| PathBuf::from("replay"))
+    });
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    let target = out_dir.join(ferroflow_engine::record::RECORDING_FILE);
+    if !args.no_record
+        && std::fs::canonicalize(&target).ok() == std::fs::canonicalize(&args.recording).ok()
+    {
+        bail!(
+            "the replay would overwrite the recording it reads ({}): choose another --out",
+            target.display()
+        );
+    }
+    let opts = ReplayOptions {
+        recompute: args.recompute.clone(),
+        set: args.set.clone(),
+        only_named: args.only,
+        from: args.from,
+        to: args.to,
+    };
+    let mut setup = prepare(
+        &args.recording,
+        &registry,
+        &opts,
+        Some(&out_dir),
+        crate::record::command_line(),
+    )
+    .with_context(|| format!("cannot replay {}", args.recording.display()))?;
+    if let Some(why) = &setup.scan.truncated {
+        eprintln!("warning: {}: {why}", args.recording.display());
+    }
+    eprintln!(
+        "replaying steps {}..{} of {}; live: {}",
+        setup.from_step,
+        setup.steps,
+        args.recording.display(),
+        if setup.live.is_empty() {
+            "none (playback only)".to_string()
+        } else {
+            setup.live.join(", ")
+        }
+    );
+    let cancel = Arc::new(AtomicBool::new(false));
+    {
+        let c = cancel.clone();
+        let _ = ctrlc::set_handler(move || {
+            if c.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        });
+    }
+    let mut recorder = if args.no_record {
+        None
+    } else {
+        Some(crate::record::start_with(
+            &setup.info,
+            &out_dir,
+            args.flush_mb,
+            setup.from_step,
+        )?)
+    };
+    let steps = setup.steps;
+    let result = {
+        let mut observers: Vec<&mut dyn Observer> = Vec::new();
+        if let Some(r) = recorder.as_mut() {
+            observers.push(r);
+        }
+        if args.verify {
+            observers.push(&mut setup.verifier);
+        }
+        setup.engine.run(steps, &mut observers, &cancel)
+    };
+    let recording = crate::record::finish(recorder, result.as_ref().ok());
+    let report =
+        result.with_context(|| format!("replay of {} stopped", args.recording.display()))?;
+    recording?;
+    eprintln!("{} steps replayed", report.steps);
+    if args.verify {
+        match setup.verifier.first_difference() {
+            Some(d) => {
+                eprintln!("verify: FAILED: {d}");
+                return Ok(ExitCode::from(1));
+            }
+            None => eprintln!(
+                "verify: ok: {} recomputed messages match the recording",
+                setup.verifier.compared()
+            ),
+        }
+    }
+    Ok(if report.cancelled {
+        ExitCode::from(130)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

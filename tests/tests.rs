@@ -3,6 +3,9 @@
 //! Each area of the project adds a module here.
 
 mod support;
+mod test_nodes;
 
 mod cli;
 mod record;
+mod scheduler;
+mod validation;

@@ -208,58 +208,77 @@ pub fn point_fields(value: &Stream) -> Vec<String> {
     names
 }
 
-/// Packs float32 columns point by point, little-endian.
-fn pack(columns: &[&[f32]], n: usize) -> Vec<u8> {
-    let mut data = Vec::with_capacity(n * columns.len() * 4);
-    for i in 0..n {
+/// A column of point data: a 3-vector (three float32 fields) or a scalar.
+enum Column<'a> {
+    Vector(&'a [Vec3]),
+    Scalar(&'a [f32]),
+}
+
+impl Column<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Column::Vector(v) => v.len(),
+            Column::Scalar(v) => v.len(),
+        }
+    }
+    fn width(&self) -> usize {
+        match self {
+            Column::Vector(_) => 3,
+            Column::Scalar(_) => 1,
+        }
+    }
+}
+
+/// Packs the columns point by point as little-endian float32, straight
+/// from the stream's arrays (one pass, no intermediate copies).
+fn pack(columns: &[Column<'_>], n: usize) -> Vec<u8> {
+    let stride = 4 * columns.iter().map(Column::width).sum::<usize>();
+    let mut data = vec![0u8; n * stride];
+    for (i, point) in data.chunks_exact_mut(stride).enumerate() {
+        let mut o = 0;
+        let mut put = |v: f32| {
+            point[o..o + 4].copy_from_slice(&v.to_le_bytes());
+            o += 4;
+        };
         for c in columns {
-            data.extend_from_slice(&c[i].to_le_bytes());
+            match c {
+                Column::Vector(v) => {
+                    let p = v[i];
+                    put(p.x);
+                    put(p.y);
+                    put(p.z);
+                }
+                Column::Scalar(v) => put(v[i]),
+            }
         }
     }
     data
 }
 
-fn split(v: &[Vec3]) -> [Vec<f32>; 3] {
-    [
-        v.iter().map(|p| p.x).collect(),
-        v.iter().map(|p| p.y).collect(),
-        v.iter().map(|p| p.z).collect(),
-    ]
-}
-
 fn point_cloud(ns: u64, value: &Stream) -> Result<PointCloud, CodecError> {
     let names = point_fields(value);
-    let (n, columns): (usize, Vec<Vec<f32>>) = match value {
+    let (n, columns): (usize, Vec<Column<'_>>) = match value {
         Stream::Particles(p) => {
-            let n = p.len();
-            check_len("velocities", p.velocities.len(), n)?;
-            let mut c: Vec<Vec<f32>> = split(&p.positions).into();
-            c.extend(split(&p.velocities));
+            let mut c = vec![Column::Vector(&p.positions), Column::Vector(&p.velocities)];
             if !p.densities.is_empty() {
-                check_len("densities", p.densities.len(), n)?;
-                c.push(p.densities.clone());
+                c.push(Column::Scalar(&p.densities));
             }
             if !p.pressures.is_empty() {
-                check_len("pressures", p.pressures.len(), n)?;
-                c.push(p.pressures.clone());
+                c.push(Column::Scalar(&p.pressures));
             }
-            (n, c)
+            (p.len(), c)
         }
-        Stream::ScalarField(f) => {
-            check_len(&f.name, f.values.len(), f.positions.len())?;
-            let mut c: Vec<Vec<f32>> = split(&f.positions).into();
-            c.push(f.values.clone());
-            (f.positions.len(), c)
-        }
-        Stream::VectorField(f) => {
-            check_len(&f.name, f.values.len(), f.positions.len())?;
-            let mut c: Vec<Vec<f32>> = split(&f.positions).into();
-            c.extend(split(&f.values));
-            (f.positions.len(), c)
-        }
+        Stream::ScalarField(f) => (
+            f.positions.len(),
+            vec![Column::Vector(&f.positions), Column::Scalar(&f.values)],
+        ),
+        Stream::VectorField(f) => (
+            f.positions.len(),
+            vec![Column::Vector(&f.positions), Column::Vector(&f.values)],
+        ),
         _ => unreachable!("point_cloud is only called for particle-attached streams"),
     };
-    let cols: Vec<&[f32]> = columns.iter().map(|c| c.as_slice()).collect();
+    check_columns(value, &columns, n)?;
     Ok(PointCloud {
         timestamp: Some(timestamp(ns)),
         frame_id: WORLD_FRAME.into(),
@@ -274,8 +293,31 @@ fn point_cloud(ns: u64, value: &Stream) -> Result<PointCloud, CodecError> {
                 r#type: NumericType::Float32 as i32,
             })
             .collect(),
-        data: pack(&cols, n).into(),
+        data: pack(&columns, n).into(),
     })
+}
+
+/// Every column must have one entry per point.
+fn check_columns(value: &Stream, columns: &[Column<'_>], n: usize) -> Result<(), CodecError> {
+    let names: Vec<String> = match value {
+        Stream::Particles(p) => {
+            let mut v = vec!["positions".to_string(), "velocities".to_string()];
+            if !p.densities.is_empty() {
+                v.push("densities".into());
+            }
+            if !p.pressures.is_empty() {
+                v.push("pressures".into());
+            }
+            v
+        }
+        Stream::ScalarField(f) => vec!["positions".into(), f.name.clone()],
+        Stream::VectorField(f) => vec!["positions".into(), f.name.clone()],
+        _ => Vec::new(),
+    };
+    for (c, name) in columns.iter().zip(&names) {
+        check_len(name, c.len(), n)?;
+    }
+    Ok(())
 }
 
 fn check_len(what: &str, got: usize, want: usize) -> Result<(), CodecError> {

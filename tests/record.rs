@@ -301,3 +301,81 @@ fn two_runs_give_identical_message_bytes_with_one_or_two_threads() {
         "message bytes differ between 1 and 2 threads"
     );
 }
+
+/// Starts a long run of the pair graph, flushing every step, and waits until
+/// its recording holds a few chunks.
+fn start_long_run(out: &Path) -> std::process::Child {
+    let child = ferroflow()
+        .args([
+            "run",
+            "graphs/lattice_pair.yaml",
+            "--quiet",
+            "--steps",
+            "1000000",
+            "--flush-mb",
+            "0",
+        ])
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("ferroflow starts");
+    let rec = out.join("run.mcap");
+    // Bounded wait for progress (not a timing assertion): 5 minutes at most.
+    for _ in 0..3000 {
+        if std::fs::metadata(&rec).map(|m| m.len()).unwrap_or(0) > 400_000 {
+            return child;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    panic!("the run wrote no recording");
+}
+
+#[test]
+fn a_killed_run_leaves_a_readable_recording() {
+    let dir = tempdir();
+    let mut child = start_long_run(dir.path());
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let rec = dir.path().join("run.mcap");
+    let (v, o) = inspect_json(&rec);
+    assert!(text(&o).contains("warning:"), "{}", text(&o));
+    assert!(v["end_steps"].is_null());
+    let n = v["messages"].as_u64().unwrap();
+    assert!(n >= 2 && n % 2 == 0, "{n} messages: whole steps only");
+    let out = dir.path().join("replay");
+    let o = run_ff(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--recompute",
+        "sphere",
+        "--verify",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success() && text(&o).contains("verify: ok"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn ctrl_c_finishes_the_step_and_closes_the_recording() {
+    let dir = tempdir();
+    let child = start_long_run(dir.path());
+    let k = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(k.success());
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    let (v, o) = inspect_json(&dir.path().join("run.mcap"));
+    assert!(!text(&o).contains("warning:"), "{}", text(&o));
+    assert!(v["truncated"].is_null());
+    assert_eq!(v["cancelled"], true);
+    let steps = v["end_steps"].as_u64().unwrap();
+    assert_eq!(v["messages"].as_u64().unwrap(), 2 * steps);
+}

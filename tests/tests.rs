@@ -7,5 +7,6 @@ mod test_nodes;
 
 mod cli;
 mod record;
+mod render;
 mod scheduler;
 mod validation;

@@ -5,6 +5,7 @@
 //! then the case's own figures (accuracy as plain fractions).
 
 mod record;
+mod render;
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -82,6 +83,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "record/particles_40960",
             run: record::recording_cost,
+        },
+        Case {
+            name: "render/spiked_plate_640x480",
+            run: render::spiked_plate_frame,
         },
     ]
 }

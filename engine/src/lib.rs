@@ -39,6 +39,7 @@ pub mod node;
 pub mod params;
 pub mod record;
 pub mod replay;
+pub mod plugin;
 pub mod run;
 pub mod schema;
 pub mod spec;

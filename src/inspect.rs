@@ -35,6 +35,9 @@ pub fn inspect(args: InspectArgs) -> Result<ExitCode> {
                 "  graph    {} (seed {}, dt {} s)",
                 run.graph_file, run.seed, run.dt
             );
+            for p in &run.plugins {
+                println!("  plugin   {p}");
+            }
             if !run.replay_of.is_empty() {
                 println!(
                     "  replay of {} (recomputed: {})",

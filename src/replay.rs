@@ -36,6 +36,9 @@ pub struct ReplayArgs {
     /// Stop after this simulation time, s.
     #[arg(long, value_name = "T")]
     pub to: Option<f64>,
+    /// Load node types from a plugin library (repeatable); the recording's own plugins load by themselves.
+    #[arg(long = "plugin", value_name = "PATH")]
+    pub plugins: Vec<PathBuf>,
     /// Do not record the replay.
     #[arg(long)]
     pub no_record: bool,
@@ -45,7 +48,22 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
-    let registry = crate::run::registry();
+    // The plugins of the recording (by their recorded absolute paths; those
+    // given with `--plugin` at record time are not in the graph YAML) and
+    // any named here.
+    let mut plugins = args.plugins.clone();
+    if let Some(run) = ferroflow_engine::record::RecordingReader::open(&args.recording)
+        .ok()
+        .and_then(|r| r.run_info().cloned())
+    {
+        plugins.extend(
+            run.plugins
+                .iter()
+                .map(|p| p.path.clone())
+                .filter(|p| p.exists()),
+        );
+    }
+    let registry = crate::run::registry_with_plugins(&plugins)?;
     let out_dir = args.out.clone().unwrap_or_else(|| {
         args.recording
             .parent()
@@ -78,6 +96,9 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         crate::record::command_line(),
     )
     .with_context(|| format!("cannot replay {}", args.recording.display()))?;
+    for w in &setup.warnings {
+        eprintln!("warning: {w}");
+    }
     if let Some(why) = &setup.scan.truncated {
         eprintln!("warning: {}: {why}", args.recording.display());
     }

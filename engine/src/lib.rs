@@ -37,9 +37,9 @@
 pub mod graph;
 pub mod node;
 pub mod params;
+pub mod plugin;
 pub mod record;
 pub mod replay;
-pub mod plugin;
 pub mod run;
 pub mod schema;
 pub mod spec;

@@ -66,6 +66,29 @@ pub struct ReplaySetup {
     pub scan: RecordingScan,
     /// Checks recomputed streams against the recording.
     pub verifier: Verifier,
+    /// Things the user should know (a plugin library that changed).
+    pub warnings: Vec<String>,
+}
+
+/// The recorded graph with relative `plugins:` paths made absolute against
+/// the directory they resolved against when it was recorded (the replay
+/// runs from anywhere). Returns the text unchanged when it has none.
+fn with_absolute_plugin_paths(yaml: &str, graph_dir: &Path) -> String {
+    let Ok(mut doc) = serde_yaml::from_str::<serde_yaml::Value>(yaml) else {
+        return yaml.to_string();
+    };
+    let Some(list) = doc.get_mut("plugins").and_then(|p| p.as_sequence_mut()) else {
+        return yaml.to_string();
+    };
+    for entry in list.iter_mut() {
+        if let Some(p) = entry.as_str()
+            && Path::new(p).is_relative()
+            && !graph_dir.as_os_str().is_empty()
+        {
+            *entry = serde_yaml::Value::String(graph_dir.join(p).display().to_string());
+        }
+    }
+    serde_yaml::to_string(&doc).unwrap_or_else(|_| yaml.to_string())
 }
 
 /// Reads a recording forward one step at a time; shared by the playback
@@ -237,16 +260,21 @@ pub fn prepare(
         }
     }
     let name = format!("{} (recorded graph)", path.display());
-    let mut graph = load_graph_str(&run.graph_yaml, &name, &opts.set, registry).map_err(|d| {
-        ReplayError::Graph {
+    let yaml = with_absolute_plugin_paths(&run.graph_yaml, Path::new(&run.graph_dir));
+    let mut graph =
+        load_graph_str(&yaml, &name, &opts.set, registry).map_err(|d| ReplayError::Graph {
             path: path.to_path_buf(),
             message: d.to_string(),
+        })?;
+    graph.graph_dir = PathBuf::from(&run.graph_dir);
+    let mut warnings = Vec::new();
+    for rec in &run.plugins {
+        if !graph.plugins.iter().any(|p| p.blake3 == rec.blake3) {
+            warnings.push(format!(
+                "the recording was made with plugin {rec}; this replay does not load that exact library, so recomputed nodes may differ"
+            ));
         }
-    })?;
-    graph.graph_dir = Path::new(&run.graph_file)
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default();
+    }
     let ids: Vec<&str> = graph.nodes.iter().map(|n| n.id.as_str()).collect();
     let mut named = BTreeSet::new();
     let set_nodes = opts.set.iter().filter_map(|s| s.split(['.', '=']).next());
@@ -355,6 +383,7 @@ pub fn prepare(
         first: None,
     };
     Ok(ReplaySetup {
+        warnings,
         engine: Engine::with_nodes(graph, nodes, out_dir),
         steps,
         from_step,

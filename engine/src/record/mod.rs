@@ -115,6 +115,10 @@ pub struct RunInfo {
     pub steps: u64,
     /// The command line that made the recording.
     pub command_line: String,
+    /// Directory the graph's relative paths (`plugins:`) resolved against, absolute.
+    pub graph_dir: String,
+    /// The plugin libraries the graph used (name, version, path, BLAKE3), as JSON.
+    pub plugins: Vec<crate::plugin::PluginIdentity>,
     /// For a replay: the recording it replayed and the nodes it recomputed.
     pub replay_of: String,
     /// See `replay_of`.
@@ -132,6 +136,11 @@ impl RunInfo {
             dt: graph.spec.clock.dt,
             steps,
             command_line,
+            graph_dir: std::fs::canonicalize(&graph.graph_dir)
+                .unwrap_or_else(|_| graph.graph_dir.clone())
+                .display()
+                .to_string(),
+            plugins: graph.plugins.clone(),
             ..Default::default()
         }
     }
@@ -145,6 +154,11 @@ impl RunInfo {
         m.insert("dt".into(), self.dt.to_string());
         m.insert("steps".into(), self.steps.to_string());
         m.insert("command_line".into(), self.command_line.clone());
+        m.insert("graph_dir".into(), self.graph_dir.clone());
+        m.insert(
+            "plugins".into(),
+            serde_json::to_string(&self.plugins).expect("identities serialize"),
+        );
         if !self.replay_of.is_empty() {
             m.insert("replay_of".into(), self.replay_of.clone());
             m.insert("recomputed".into(), self.recomputed.clone());
@@ -162,6 +176,8 @@ impl RunInfo {
             dt: s("dt").parse().unwrap_or(0.0),
             steps: s("steps").parse().unwrap_or(0),
             command_line: s("command_line"),
+            graph_dir: s("graph_dir"),
+            plugins: serde_json::from_str(&s("plugins")).unwrap_or_default(),
             replay_of: s("replay_of"),
             recomputed: s("recomputed"),
         }

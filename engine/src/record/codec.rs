@@ -497,7 +497,7 @@ fn decode_points(
             )));
         }
     }
-    if stride != 4 * k || k < 3 || pc.data.len() % stride != 0 {
+    if stride != 4 * k || k < 3 || !pc.data.len().is_multiple_of(stride) {
         return Err(CodecError::Shape(format!(
             "point cloud with {k} fields, stride {stride} and {} bytes is not ferroflow's packing",
             pc.data.len()
@@ -580,7 +580,7 @@ fn decode_mesh(su: &SceneUpdate) -> Result<Mesh, CodecError> {
         .triangles
         .first()
         .ok_or_else(|| shape("scene entity has no triangle list"))?;
-    if tri.indices.len() % 3 != 0 {
+    if !tri.indices.len().is_multiple_of(3) {
         return Err(shape("triangle list indices are not a multiple of 3"));
     }
     let vertices: Vec<Vec3> = tri

@@ -1,0 +1,220 @@
+//! Uniform hash grids over points and triangles: neighbour queries for the
+//! particle sampling, vertex look-ups of the tip triangles and ray casts.
+
+use std::collections::HashMap;
+
+use glam::{IVec3, Vec3};
+
+/// Points bucketed in cubic cells of side `cell`.
+pub struct PointGrid {
+    cell: f32,
+    cells: HashMap<IVec3, (u32, u32)>,
+    order: Vec<u32>,
+}
+
+fn key(p: Vec3, cell: f32) -> IVec3 {
+    (p / cell).floor().as_ivec3()
+}
+
+impl PointGrid {
+    /// Buckets `points` into cells of side `cell` (m, > 0).
+    pub fn new(points: &[Vec3], cell: f32) -> PointGrid {
+        let mut keyed: Vec<(IVec3, u32)> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (key(*p, cell), i as u32))
+            .collect();
+        keyed.sort_unstable_by_key(|(k, i)| (k.x, k.y, k.z, *i));
+        let mut cells = HashMap::new();
+        let mut s = 0;
+        while s < keyed.len() {
+            let mut e = s + 1;
+            while e < keyed.len() && keyed[e].0 == keyed[s].0 {
+                e += 1;
+            }
+            cells.insert(keyed[s].0, (s as u32, e as u32));
+            s = e;
+        }
+        PointGrid {
+            cell,
+            cells,
+            order: keyed.into_iter().map(|(_, i)| i).collect(),
+        }
+    }
+
+    /// Calls `f(index)` for every point in the cells overlapping the box [lo, hi].
+    pub fn for_each_in_box(&self, lo: Vec3, hi: Vec3, mut f: impl FnMut(u32)) {
+        let (a, b) = (key(lo, self.cell), key(hi, self.cell));
+        for z in a.z..=b.z {
+            for y in a.y..=b.y {
+                for x in a.x..=b.x {
+                    if let Some(&(s, e)) = self.cells.get(&IVec3::new(x, y, z)) {
+                        for &i in &self.order[s as usize..e as usize] {
+                            f(i);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Calls `f(index)` for every point in the cells overlapping the ball (c, r).
+    pub fn for_each_near(&self, c: Vec3, r: f32, f: impl FnMut(u32)) {
+        self.for_each_in_box(c - Vec3::splat(r), c + Vec3::splat(r), f);
+    }
+}
+
+/// Triangles bucketed by their bounding boxes, for ray casts.
+pub struct TriangleGrid {
+    cell: f32,
+    cells: HashMap<IVec3, Vec<u32>>,
+}
+
+/// A ray's hit: parameter t along the (unit) direction, triangle, barycentrics of vertices 1 and 2.
+#[derive(Clone, Copy, Debug)]
+pub struct Hit {
+    /// Signed distance along the direction, m.
+    pub t: f32,
+    /// Triangle index.
+    pub tri: u32,
+    /// Barycentric weights (w0, w1, w2).
+    pub bary: Vec3,
+}
+
+impl TriangleGrid {
+    /// Buckets the triangles whose `keep` is true. The cell is the mean edge length × 2.
+    pub fn new(vertices: &[Vec3], triangles: &[[u32; 3]], keep: &[bool]) -> TriangleGrid {
+        let mut sum = 0.0f64;
+        let mut n = 0usize;
+        for t in triangles {
+            for e in 0..3 {
+                sum += vertices[t[e] as usize].distance(vertices[t[(e + 1) % 3] as usize]) as f64;
+                n += 1;
+            }
+        }
+        let cell = if n > 0 {
+            (2.0 * sum / n as f64) as f32
+        } else {
+            1.0
+        };
+        let cell = if cell > 0.0 && cell.is_finite() {
+            cell
+        } else {
+            1.0
+        };
+        let mut cells: HashMap<IVec3, Vec<u32>> = HashMap::new();
+        for (i, t) in triangles.iter().enumerate() {
+            if !keep[i] {
+                continue;
+            }
+            let p = t.map(|v| vertices[v as usize]);
+            let lo = key(p[0].min(p[1]).min(p[2]), cell);
+            let hi = key(p[0].max(p[1]).max(p[2]), cell);
+            for z in lo.z..=hi.z {
+                for y in lo.y..=hi.y {
+                    for x in lo.x..=hi.x {
+                        cells.entry(IVec3::new(x, y, z)).or_default().push(i as u32);
+                    }
+                }
+            }
+        }
+        TriangleGrid { cell, cells }
+    }
+
+    /// Cell side, m.
+    pub fn cell(&self) -> f32 {
+        self.cell
+    }
+
+    /// Nearest hit (smallest |t|) of the line `o + t d` (d unit) with |t| ≤ `tmax`,
+    /// over the bucketed triangles. Walks the segment in half-cell steps.
+    pub fn cast_line(
+        &self,
+        vertices: &[Vec3],
+        triangles: &[[u32; 3]],
+        o: Vec3,
+        d: Vec3,
+        tmax: f32,
+    ) -> Option<Hit> {
+        let steps = ((2.0 * tmax / (0.5 * self.cell)).ceil() as usize).clamp(1, 100_000);
+        let mut seen: Vec<u32> = Vec::new();
+        let mut last = IVec3::MAX;
+        let mut best: Option<Hit> = None;
+        // Visit cells from the middle outwards so the nearest hit is found first.
+        for s in 0..=steps {
+            let off = (s as f32 / steps as f32) * tmax;
+            for sign in [1.0f32, -1.0] {
+                if s == 0 && sign < 0.0 {
+                    continue;
+                }
+                let p = o + d * (off * sign);
+                let base = key(p, self.cell);
+                if base == last {
+                    continue;
+                }
+                last = base;
+                for dz in -1..=1 {
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            let Some(list) = self.cells.get(&(base + IVec3::new(dx, dy, dz)))
+                            else {
+                                continue;
+                            };
+                            for &ti in list {
+                                if seen.contains(&ti) {
+                                    continue;
+                                }
+                                seen.push(ti);
+                                let t = triangles[ti as usize].map(|v| vertices[v as usize]);
+                                if let Some((tt, b)) = intersect_line(o, d, t) {
+                                    if tt.abs() <= tmax && best.is_none_or(|h| tt.abs() < h.t.abs())
+                                    {
+                                        best = Some(Hit {
+                                            t: tt,
+                                            tri: ti,
+                                            bary: b,
+                                        });
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some(h) = best {
+                // No later cell can hold a nearer hit once we are a cell past it.
+                if off > h.t.abs() + 2.0 * self.cell {
+                    break;
+                }
+            }
+            if seen.len() > 4096 {
+                seen.clear();
+            }
+        }
+        best
+    }
+}
+
+/// Möller–Trumbore for a line (both directions): (t, barycentrics).
+fn intersect_line(o: Vec3, d: Vec3, t: [Vec3; 3]) -> Option<(f32, Vec3)> {
+    let e1 = t[1] - t[0];
+    let e2 = t[2] - t[0];
+    let p = d.cross(e2);
+    let det = e1.dot(p);
+    if det.abs() < 1e-20 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = o - t[0];
+    let u = s.dot(p) * inv;
+    let eps = 1e-5;
+    if !(-eps..=1.0 + eps).contains(&u) {
+        return None;
+    }
+    let q = s.cross(e1);
+    let v = d.dot(q) * inv;
+    if v < -eps || u + v > 1.0 + eps {
+        return None;
+    }
+    Some((e2.dot(q) * inv, Vec3::new(1.0 - u - v, u, v)))
+}

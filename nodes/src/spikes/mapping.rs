@@ -1,0 +1,248 @@
+//! Mapping the height field onto the surface (§4.3, Fig. 7, Eq. 15).
+//!
+//! For one field source: the texture origin is where the line through the
+//! source's centre along its axis meets the free surface (Fig. 7a); from
+//! there each symmetry axis of the pattern is traced along the surface with
+//! step l = α / |H(x0)| (Eq. 15): a step along the tangent, then the point is
+//! moved to where the field line through it meets the surface (Fig. 7b).
+//! Tips between two adjacent axes are interpolated from the two axes' n-th
+//! tips (Fig. 7c). Axes stop one tip past the mapping area (|M| < M_c), so
+//! the tapered edge of the area is still covered.
+//!
+//! Surface vertices get texture coordinates from the triangle of tips they
+//! fall in: barycentric weights in that triangle, applied to the tips'
+//! lattice positions in texture space (a piecewise-linear chart of the surface).
+
+use std::collections::HashMap;
+
+use ferroflow_engine::stream::Magnets;
+use glam::{DVec2, Quat, Vec3};
+
+use super::grid::{PointGrid, TriangleGrid};
+use super::pattern::Pattern;
+use super::sample::ParticleSampler;
+
+/// The free surface the tips are traced on.
+pub struct Surface<'a> {
+    /// Vertex positions, m.
+    pub vertices: &'a [Vec3],
+    /// Triangles.
+    pub triangles: &'a [[u32; 3]],
+    /// Unit vertex normals.
+    pub normals: &'a [Vec3],
+    /// Ray-cast grid over the free-surface triangles only.
+    pub grid: TriangleGrid,
+}
+
+impl Surface<'_> {
+    /// Nearest point of the free surface on the line `x + t d` (|t| ≤ tmax) and its normal.
+    pub fn project(&self, x: Vec3, d: Vec3, tmax: f32) -> Option<(Vec3, Vec3)> {
+        let d = d.try_normalize()?;
+        let hit = self
+            .grid
+            .cast_line(self.vertices, self.triangles, x, d, tmax)?;
+        let t = self.triangles[hit.tri as usize];
+        let n = self.normals[t[0] as usize] * hit.bary.x
+            + self.normals[t[1] as usize] * hit.bary.y
+            + self.normals[t[2] as usize] * hit.bary.z;
+        Some((x + d * hit.t, n.try_normalize().unwrap_or(Vec3::Z)))
+    }
+}
+
+/// What the tracing needs besides the surface.
+pub struct TraceContext<'a> {
+    /// Particle fields at surface points.
+    pub sampler: &'a ParticleSampler<'a>,
+    /// The sources (their summed field gives the field lines).
+    pub magnets: &'a Magnets,
+    /// The height field.
+    pub pattern: &'a Pattern,
+    /// Threshold of the mapping area, A/m.
+    pub m_c: f32,
+    /// Most tips per axis.
+    pub max_rings: usize,
+    /// Angle of the first axis about the surface normal, rad, measured from `up`-rotated +x.
+    pub orientation: f32,
+    /// Upward direction (against gravity).
+    pub up: Vec3,
+}
+
+impl TraceContext<'_> {
+    /// Unit direction of the field line at `x`: the sources' field, else the particles' H.
+    pub fn field_direction(&self, x: Vec3) -> Option<Vec3> {
+        self.magnets
+            .approx_h_at(x)
+            .try_normalize()
+            .or_else(|| self.sampler.at(x).h.try_normalize())
+    }
+}
+
+/// The tips of one source's pattern on the surface.
+#[derive(Clone, Debug)]
+pub struct TipLattice {
+    /// Index of the source in `Magnets::sources` (None: no sources, strongest-M origin).
+    pub source: Option<usize>,
+    /// Texture origin x0 on the surface, m.
+    pub origin: Vec3,
+    /// |H(x0)|, A/m.
+    pub h0: f32,
+    /// Step l = α / |H(x0)| between tips, m (Eq. 15).
+    pub step: f32,
+    /// Tip positions on the surface by lattice coordinates (i, j).
+    pub tips: HashMap<(i32, i32), Vec3>,
+}
+
+/// Where the line through `position` along `axis` meets the free surface
+/// nearest to `position`, if that point is in the mapping area.
+pub fn origin_on_axis(
+    surface: &Surface,
+    ctx: &TraceContext,
+    position: Vec3,
+    axis: Vec3,
+    reach: f32,
+) -> Option<(Vec3, Vec3)> {
+    let (p, n) = surface.project(position, axis, reach)?;
+    (ctx.sampler.at(p).m > ctx.m_c).then_some((p, n))
+}
+
+/// Traces the tips of one pattern from origin `x0` (normal `n0`) with step `l` (m).
+pub fn trace(
+    surface: &Surface,
+    ctx: &TraceContext,
+    source: Option<usize>,
+    x0: Vec3,
+    n0: Vec3,
+    h0: f32,
+    l: f32,
+) -> TipLattice {
+    let mut tips = HashMap::new();
+    tips.insert((0, 0), x0);
+    // Tangent frame at x0: the first axis is +x (turned by `orientation` about `up`) in the tangent plane.
+    let reference = Quat::from_axis_angle(ctx.up, ctx.orientation) * Vec3::X;
+    let e1 = (reference - n0 * reference.dot(n0))
+        .try_normalize()
+        .or_else(|| (Vec3::Y - n0 * n0.y).try_normalize())
+        .unwrap_or(Vec3::X);
+    let e2 = n0.cross(e1);
+    let (a1, a2) = ctx.pattern.lattice();
+    let axes = ctx.pattern.axes();
+    let mut reach = vec![0usize; axes.len()];
+    for (s, ax) in axes.iter().enumerate() {
+        let tv: DVec2 = a1 * ax[0] as f64 + a2 * ax[1] as f64;
+        let ang = tv.y.atan2(tv.x) as f32;
+        let mut d = e1 * ang.cos() + e2 * ang.sin();
+        let mut x = x0;
+        let mut n = n0;
+        for ring in 1..=ctx.max_rings as i32 {
+            // Eq. 15: x_n = x_{n-1} + l d_{n-1}, then onto the surface along the field line.
+            let guess = x + d * l;
+            let dir = ctx.field_direction(guess).unwrap_or(n);
+            let Some((p, np)) = surface
+                .project(guess, dir, 2.0 * l)
+                .or_else(|| surface.project(guess, n, 2.0 * l))
+            else {
+                break;
+            };
+            let jump = p.distance(x);
+            if !(0.3 * l..=3.0 * l).contains(&jump) {
+                break;
+            }
+            tips.insert((ring * ax[0], ring * ax[1]), p);
+            reach[s] = ring as usize;
+            let inside = ctx.sampler.at(p).m > ctx.m_c;
+            // d_n: the step direction carried into the tangent plane at s_n.
+            let Some(dn) = (d - np * d.dot(np)).try_normalize() else {
+                break;
+            };
+            (x, n, d) = (p, np, dn);
+            if !inside {
+                break;
+            }
+        }
+    }
+    // Fig. 7c: tips between axes s and s+1 on ring r interpolate the two axes' r-th tips.
+    for s in 0..axes.len() {
+        let (p, q) = (axes[s], axes[(s + 1) % axes.len()]);
+        let rings = reach[s].min(reach[(s + 1) % axes.len()]) as i32;
+        for r in 2..=rings {
+            let (tp, tq) = (tips[&(r * p[0], r * p[1])], tips[&(r * q[0], r * q[1])]);
+            for j in 1..r {
+                let f = j as f32 / r as f32;
+                let guess = tp.lerp(tq, f);
+                let tmax = (2.0 * l).max(0.5 * tp.distance(tq));
+                let dir = ctx.field_direction(guess).unwrap_or(n0);
+                if let Some((pt, _)) = surface.project(guess, dir, tmax) {
+                    tips.insert(((r - j) * p[0] + j * q[0], (r - j) * p[1] + j * q[1]), pt);
+                }
+            }
+        }
+    }
+    TipLattice {
+        source,
+        origin: x0,
+        h0,
+        step: l,
+        tips,
+    }
+}
+
+/// Texture coordinates (m) of each vertex covered by the lattice's tip
+/// triangles, for the vertices with `eligible` set; `vgrid` buckets `vertices`.
+pub fn texture_coordinates(
+    lattice: &TipLattice,
+    pattern: &Pattern,
+    vertices: &[Vec3],
+    vgrid: &PointGrid,
+    eligible: &[bool],
+) -> Vec<Option<DVec2>> {
+    let mut best = vec![f32::NEG_INFINITY; vertices.len()];
+    let mut tex = vec![None; vertices.len()];
+    let l = lattice.step;
+    for &(i, j) in lattice.tips.keys() {
+        for tri in [
+            [(i, j), (i + 1, j), (i, j + 1)],
+            [(i + 1, j), (i + 1, j + 1), (i, j + 1)],
+        ] {
+            let (Some(p0), Some(p1), Some(p2)) = (
+                lattice.tips.get(&tri[0]),
+                lattice.tips.get(&tri[1]),
+                lattice.tips.get(&tri[2]),
+            ) else {
+                continue;
+            };
+            let (e0, e1) = (*p1 - *p0, *p2 - *p0);
+            let Some(nrm) = e0.cross(e1).try_normalize() else {
+                continue;
+            };
+            let (d00, d01, d11) = (e0.dot(e0), e0.dot(e1), e1.dot(e1));
+            let den = d00 * d11 - d01 * d01;
+            if den <= 0.0 {
+                continue;
+            }
+            let margin = Vec3::splat(0.5 * l);
+            let lo = p0.min(*p1).min(*p2) - margin;
+            let hi = p0.max(*p1).max(*p2) + margin;
+            let t = tri.map(|(a, b)| pattern.texture_of(a, b));
+            vgrid.for_each_in_box(lo, hi, |v| {
+                let v = v as usize;
+                if !eligible[v] {
+                    return;
+                }
+                let x = vertices[v] - *p0;
+                if x.dot(nrm).abs() > 0.5 * l {
+                    return;
+                }
+                let (d20, d21) = (x.dot(e0), x.dot(e1));
+                let b1 = (d11 * d20 - d01 * d21) / den;
+                let b2 = (d00 * d21 - d01 * d20) / den;
+                let b0 = 1.0 - b1 - b2;
+                let score = b0.min(b1).min(b2);
+                if score >= -1e-3 && score > best[v] {
+                    best[v] = score;
+                    tex[v] = Some(t[0] * b0 as f64 + t[1] * b1 as f64 + t[2] * b2 as f64);
+                }
+            });
+        }
+    }
+    tex
+}

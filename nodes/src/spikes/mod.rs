@@ -1,0 +1,315 @@
+//! `spikes`: procedural Rosensweig spikes mapped onto the fluid surface (§4.3, Eq. 12–16).
+//!
+//! Per frame: the mapping area is where the particles' |M| exceeds M_c
+//! (Eq. 16, [`fluid`]); for each field source the texture origin is where
+//! the line through it meets the free surface, and the pattern's symmetry
+//! axes are traced over the surface with step l = α/|H(x0)| (Eq. 15,
+//! [`mapping`]); the mesh is refined where spikes go ([`refine`]); each
+//! vertex is displaced along the local field by C0·z(x, y) with C0 = β|H|
+//! (Eq. 13/12 and 14, [`pattern`]), patterns of several sources blending by
+//! field strength; finally the surrounding surface is lowered so the
+//! enclosed volume is unchanged ([`volume`]).
+
+pub mod fluid;
+pub mod grid;
+pub mod mapping;
+pub mod pattern;
+pub mod refine;
+pub mod sample;
+pub mod scene;
+pub mod synth;
+pub mod volume;
+
+#[cfg(test)]
+mod tests;
+
+use ferroflow_engine::prelude::*;
+use fluid::FluidParams;
+use pattern::{Mode, Pattern, PatternKind};
+pub use synth::{SpikeInputs, SpikeReport, SpikeSettings, synthesize};
+
+/// The `spikes` node.
+pub struct SpikesNode {
+    kind: PatternKind,
+    cached: Option<Pattern>,
+}
+
+/// Fluid parameters from the node's parameters at time `t`.
+pub fn fluid_from(p: &ParamSet, t: f64) -> FluidParams {
+    FluidParams {
+        density: p.f64_at("density", t),
+        density_above: p.f64_at("density_above", t),
+        surface_tension: p.f64_at("surface_tension", t),
+        gravity: p.f64_at("gravity", t),
+        susceptibility: p.f64_at("chi", t),
+    }
+}
+
+impl SpikesNode {
+    /// Settings at time `t`: derived values (k_c, M_c, α) filled in where not given.
+    pub fn settings(&mut self, p: &ParamSet, t: f64) -> Result<SpikeSettings, NodeError> {
+        let fluid = fluid_from(p, t);
+        if fluid.delta_rho() <= 0.0 {
+            return Err(NodeError::param(
+                "density",
+                format!(
+                    "the fluid ({} kg/m³) must be denser than what is above it ({} kg/m³) for spikes to form",
+                    fluid.density, fluid.density_above
+                ),
+            ));
+        }
+        let k = if p.has("k") {
+            p.f64_at("k", t)
+        } else {
+            fluid.critical_wavenumber()
+        };
+        let pattern = match &self.cached {
+            Some(pt) if pt.k == k => pt.clone(),
+            _ => Pattern::new(self.kind.clone(), k),
+        };
+        self.cached = Some(pattern.clone());
+        let m_c = if p.has("m_c") {
+            p.f64_at("m_c", t)
+        } else {
+            fluid.critical_magnetization()
+        };
+        // Default α: at the onset field H_c = M_c/χ the tips are one texture
+        // period apart, i.e. the physical 2λ_c/√3 when k = k_c; they close up as 1/|H|.
+        let alpha = if p.has("alpha") {
+            p.f64_at("alpha", t)
+        } else {
+            pattern.spacing() * m_c / fluid.susceptibility
+        };
+        let up = p.vec3("up").as_vec3();
+        let Some(up) = up.try_normalize() else {
+            return Err(NodeError::param("up", "`up` must be a non-zero vector"));
+        };
+        Ok(SpikeSettings {
+            pattern,
+            m_c,
+            alpha,
+            beta: p.f64_at("beta", t),
+            max_amplitude: p.f64_at("max_amplitude", t),
+            up,
+            free_surface_cos: p.f64("free_surface_cos") as f32,
+            taper: p.f64_at("taper", t) as f32,
+            orientation: p.f64_at("orientation", t) as f32,
+            max_rings: p.int("max_rings") as usize,
+            vertices_per_spike: p.f64("vertices_per_spike") as f32,
+            min_edge: p.f64("min_edge") as f32,
+            max_vertices: p.int("max_vertices") as usize,
+            blend_exponent: p.f64("blend_exponent") as f32,
+            preserve_volume: p.bool("preserve_volume"),
+        })
+    }
+}
+
+fn input_error(port: &str, message: String) -> NodeError {
+    NodeError::Input {
+        port: port.into(),
+        message,
+    }
+}
+
+impl Node for SpikesNode {
+    fn process(&mut self, ctx: &mut ProcessContext<'_>) -> Result<(), NodeError> {
+        let settings = self.settings(ctx.params(), ctx.time)?;
+        let missing = |p: &str| input_error(p, "no value yet".into());
+        let mesh = ctx.mesh("mesh").ok_or_else(|| missing("mesh"))?;
+        let particles = ctx
+            .particles("particles")
+            .ok_or_else(|| missing("particles"))?;
+        let h = ctx.vector_field("h").ok_or_else(|| missing("h"))?;
+        let m = ctx.vector_field("m").ok_or_else(|| missing("m"))?;
+        let magnets = ctx.magnets("magnets").ok_or_else(|| missing("magnets"))?;
+        for (port, f) in [("h", h), ("m", m)] {
+            if f.values.len() != particles.len() {
+                return Err(input_error(
+                    port,
+                    format!(
+                        "{} values for {} particles (fields must be index-aligned with `particles`)",
+                        f.values.len(),
+                        particles.len()
+                    ),
+                ));
+            }
+        }
+        let nv = mesh.vertices.len();
+        if let Some(t) = mesh
+            .triangles
+            .iter()
+            .find(|t| t.iter().any(|&i| i as usize >= nv))
+        {
+            return Err(input_error(
+                "mesh",
+                format!("triangle {t:?} refers past the {nv} vertices"),
+            ));
+        }
+        if !(particles.spacing > 0.0) && !particles.is_empty() {
+            return Err(input_error(
+                "particles",
+                format!("particle spacing must be > 0 m, got {}", particles.spacing),
+            ));
+        }
+        let inputs = SpikeInputs {
+            mesh,
+            positions: &particles.positions,
+            spacing: particles.spacing,
+            h: &h.values,
+            m: &m.values,
+            magnets,
+        };
+        let (out, report) = synthesize(&inputs, &settings);
+        let mut metrics = Metrics::default();
+        metrics.push("m_c", settings.m_c);
+        metrics.push("k", settings.pattern.k);
+        metrics.push("max_m", report.max_m);
+        metrics.push("tips", report.tip_count() as f64);
+        metrics.push(
+            "tip_spacing",
+            report.lattices.first().map_or(0.0, |l| l.step as f64),
+        );
+        metrics.push("vertices", out.vertices.len() as f64);
+        metrics.push("vertices_added", report.vertices_added as f64);
+        let rel = |v: f64| {
+            if report.volume_before != 0.0 {
+                v / report.volume_before - 1.0
+            } else {
+                0.0
+            }
+        };
+        metrics.push("volume_change_uncorrected", rel(report.volume_spiked));
+        metrics.push("volume_change", rel(report.volume_after));
+        if report.refinement_capped {
+            tracing::warn!(
+                max_vertices = settings.max_vertices,
+                "spikes: refinement stopped at max_vertices"
+            );
+        }
+        ctx.emit("mesh", out);
+        ctx.emit("metrics", metrics);
+        Ok(())
+    }
+}
+
+fn mode_fields() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::int(
+            "n1",
+            "",
+            1,
+            "integer wavenumber along x (k1 = k n1 / √(n1² + n2²))",
+        )
+        .constant(),
+        ParamSpec::int(
+            "n2",
+            "",
+            0,
+            "integer wavenumber along y (k2 = k n2 / √(n1² + n2²))",
+        )
+        .constant(),
+        ParamSpec::float("c0", "", 1.0, "relative amplitude of the term").constant(),
+        ParamSpec::float("c1", "", 0.0, "C1: weight of cos k1 x against sin k1 x").constant(),
+        ParamSpec::float("c2", "", 1.0, "C2: weight of cos k2 y against sin k2 y").constant(),
+    ]
+}
+
+/// The node's parameter declarations.
+pub fn param_specs() -> Vec<ParamSpec> {
+    let f = FluidParams::OIL_BASED;
+    vec![
+        ParamSpec::choice("pattern", &["hexagonal", "square", "general"], "hexagonal",
+            "height field: hexagonal (Eq. 13), square (cos kx + cos ky), or general (Eq. 12 with `modes`)").constant(),
+        ParamSpec::list("modes", ParamType::Struct { fields: mode_fields() },
+            "terms of Eq. 12 for pattern: general; all must share n1² + n2²"),
+        ParamSpec::float("k", "1/m", 614.5, "wavenumber of the height field; default: the fluid's k_c = √(Δρ g/σ)").positive().optional(),
+        ParamSpec::float("density", "kg/m³", f.density, "ferrofluid density ρ1 (nominal oil-based fluid, EMG909-like)").positive(),
+        ParamSpec::float("density_above", "kg/m³", f.density_above, "density ρ2 of the medium above (air)").min(0.0),
+        ParamSpec::float("surface_tension", "N/m", f.surface_tension, "surface tension σ of the fluid against the medium above").positive(),
+        ParamSpec::float("gravity", "m/s²", f.gravity, "gravitational acceleration g").positive(),
+        ParamSpec::float("chi", "", f.susceptibility, "initial magnetic susceptibility χ: μ̂ = μ0(1 + χ) in Eq. 16, H_c = M_c/χ").positive(),
+        ParamSpec::float("m_c", "A/m", 6349.0, "override of the critical magnetization; default: Eq. 16 from the fluid parameters").positive().optional(),
+        ParamSpec::float("alpha", "A", 94.0, "α of Eq. 15 (tip spacing l = α/|H(x0)|); default: pattern period × H_c, so spikes stand 2λ_c/√3 apart at onset").positive().optional(),
+        ParamSpec::float("beta", "m²/A", 1.0e-7, "β of Eq. 14: amplitude C0 = β|H| (peaks rise 3 C0 on the hexagonal pattern)").min(0.0),
+        ParamSpec::float("max_amplitude", "m", 0.002, "cap on C0").min(0.0),
+        ParamSpec::vec3("up", "", [0.0, 0.0, 1.0], "upward direction (against gravity); spikes stand on surface facing it").constant(),
+        ParamSpec::float("free_surface_cos", "", 0.3, "smallest cosine between a surface normal and `up` for the free surface").min(-1.0).max(0.99).constant(),
+        ParamSpec::float("taper", "", 0.1, "spikes fade in between M_c and (1 + taper) M_c").min(0.0),
+        ParamSpec::float("orientation", "rad", 0.0, "angle of the pattern's first symmetry axis about the surface normal, from +x"),
+        ParamSpec::int("max_rings", "", 40, "most tips traced along each symmetry axis").min(1.0).constant(),
+        ParamSpec::float("vertices_per_spike", "", 10.0, "refine the surface to this many edges between neighbouring tips").min(1.0).constant(),
+        ParamSpec::float("min_edge", "m", 2.0e-4, "shortest edge refinement makes").positive().constant(),
+        ParamSpec::int("max_vertices", "", 2_000_000, "refinement stops at this many vertices").min(3.0).constant(),
+        ParamSpec::float("blend_exponent", "", 2.0, "patterns of several sources blend with weights |H_source|^p").min(0.0).constant(),
+        ParamSpec::bool("preserve_volume", true, "lower the surrounding surface so the enclosed volume is unchanged"),
+    ]
+}
+
+/// Registers `spikes`.
+pub fn register(r: &mut Registry) {
+    let mut info = NodeTypeInfo::new(
+        "spikes",
+        "Procedural Rosensweig spikes (paper §4.3, Eq. 12–16) mapped onto the surface mesh where |M| > M_c, along the field lines.",
+    )
+    .input(PortSpec::new("mesh", StreamType::Mesh, "the reconstructed fluid surface (closed, outward CCW triangles)").unit("m"))
+    .input(PortSpec::new("particles", StreamType::Particles, "the fluid particles the surface was built from"))
+    .input(PortSpec::new("h", StreamType::VectorField, "total field H at the particles").unit("A/m"))
+    .input(PortSpec::new("m", StreamType::VectorField, "magnetization M at the particles").unit("A/m"))
+    .input(PortSpec::new("magnets", StreamType::Magnets, "the field sources (origins of the patterns, field lines)"))
+    .output(PortSpec::new("mesh", StreamType::Mesh, "the surface with spikes").unit("m"))
+    .output(PortSpec::new("metrics", StreamType::Metrics, "m_c, k, tips, tip_spacing, vertices, volume_change (relative)"));
+    info.params = param_specs();
+    r.register_fn(info, |p, _ctx| {
+        let kind = match p.str("pattern") {
+            "hexagonal" => PatternKind::Hexagonal,
+            "square" => PatternKind::Square,
+            _ => PatternKind::General(modes_from(p)?),
+        };
+        let mut node = SpikesNode { kind, cached: None };
+        node.settings(p, 0.0)?;
+        Ok(Box::new(node))
+    });
+}
+
+/// The terms of Eq. 12 from `modes`, checked against the paper's constraint.
+fn modes_from(p: &ParamSet) -> Result<Vec<Mode>, NodeError> {
+    let list = p.list("modes");
+    if list.is_empty() {
+        return Err(NodeError::param(
+            "modes",
+            "pattern `general` needs at least one term in `modes` (Eq. 12)",
+        ));
+    }
+    let mut modes = Vec::new();
+    for (i, v) in list.iter().enumerate() {
+        let s = v
+            .as_struct()
+            .ok_or_else(|| NodeError::param(&format!("modes.{i}"), "expected a mapping"))?;
+        let m = Mode {
+            n1: s.int("n1") as i32,
+            n2: s.int("n2") as i32,
+            c0: s.f64("c0"),
+            c1: s.f64("c1"),
+            c2: s.f64("c2"),
+        };
+        let n2 = m.n1 * m.n1 + m.n2 * m.n2;
+        if n2 == 0 {
+            return Err(NodeError::param(
+                &format!("modes.{i}.n1"),
+                "n1 and n2 cannot both be 0",
+            ));
+        }
+        if let Some(first) = modes.first().map(|f: &Mode| f.n1 * f.n1 + f.n2 * f.n2) {
+            if n2 != first {
+                return Err(NodeError::param(
+                    &format!("modes.{i}"),
+                    format!(
+                        "every term of Eq. 12 must share n1² + n2²: term 0 has {first}, term {i} has {n2}"
+                    ),
+                ));
+            }
+        }
+        modes.push(m);
+    }
+    Ok(modes)
+}

@@ -1,0 +1,409 @@
+//! Scene tests of the spikes node: flat layers in analytic fields.
+
+use std::sync::Arc;
+
+use ferroflow_engine::params::validate_params;
+use ferroflow_engine::prelude::*;
+use glam::{DVec3, Vec3};
+
+use super::fluid::FluidParams;
+use super::scene::{self, Scene};
+use super::*;
+
+/// Settings from the node's defaults plus `yaml` overrides.
+fn settings(yaml: &str) -> SpikeSettings {
+    let v: serde_yaml::Value =
+        serde_yaml::from_str(if yaml.is_empty() { "{}" } else { yaml }).unwrap();
+    let p = validate_params(&param_specs(), &v).unwrap_or_else(|e| panic!("{e:?}"));
+    let kind = match p.str("pattern") {
+        "square" => PatternKind::Square,
+        _ => PatternKind::Hexagonal,
+    };
+    SpikesNode { kind, cached: None }.settings(&p, 0.0).unwrap()
+}
+
+fn run(sc: &Scene, s: &SpikeSettings) -> (Mesh, SpikeReport) {
+    let inputs = SpikeInputs {
+        mesh: &sc.mesh,
+        positions: &sc.particles.positions,
+        spacing: sc.particles.spacing,
+        h: &sc.h.values,
+        m: &sc.m.values,
+        magnets: &sc.magnets,
+    };
+    synthesize(&inputs, s)
+}
+
+const MIN: Vec3 = Vec3::new(0.0, 0.0, 0.0);
+const MAX: Vec3 = Vec3::new(0.08, 0.08, 0.008);
+const SPACING: f32 = 0.002;
+
+fn hc() -> f32 {
+    FluidParams::OIL_BASED.critical_field() as f32
+}
+
+/// Height of each output vertex above the top of the layer, for the top face
+/// (vertices whose x, y are inside the layer by `margin`).
+fn top_heights(out: &Mesh, margin: f32) -> Vec<(Vec3, f32)> {
+    out.vertices
+        .iter()
+        .filter(|v| {
+            v.z > MAX.z - 0.003
+                && v.x > margin
+                && v.x < MAX.x - margin
+                && v.y > margin
+                && v.y < MAX.y - margin
+        })
+        .map(|v| (*v, v.z - MAX.z))
+        .collect()
+}
+
+#[test]
+fn flat_layer_in_uniform_normal_field_puts_tips_on_a_hexagonal_lattice_at_the_predicted_spacing() {
+    let h = 2.0 * hc();
+    let sc = scene::uniform_field_scene(MIN, MAX, SPACING, SPACING, Vec3::new(0.0, 0.0, h), 0.8);
+    let s = settings("");
+    let (out, rep) = run(&sc, &s);
+    assert_eq!(rep.lattices.len(), 1);
+    let lat = &rep.lattices[0];
+    // Eq. 15 with the default α: l = (4π/(√3 k_c)) H_c / |H|, 2λ_c/√3 ≈ 11.8 mm at onset.
+    let predicted = 4.0 * std::f32::consts::PI / (3f32.sqrt() * 614.4) * hc() / h;
+    assert!(
+        (lat.step / predicted - 1.0).abs() < 0.01,
+        "l {} vs {}",
+        lat.step,
+        predicted
+    );
+    assert!(
+        (lat.origin.x - 0.04).abs() < 1e-4 && (lat.origin.y - 0.04).abs() < 1e-4,
+        "origin {}",
+        lat.origin
+    );
+    assert!(lat.tips.len() >= 37, "{} tips", lat.tips.len());
+    let tips: Vec<Vec3> = lat.tips.values().copied().collect();
+    for t in &tips {
+        assert!((t.z - MAX.z).abs() < 1e-5, "tip off the surface: {t}");
+        let mut d: Vec<(f32, Vec3)> = tips
+            .iter()
+            .filter(|o| *o != t)
+            .map(|o| (o.distance(*t), *o - *t))
+            .collect();
+        d.sort_by(|a, b| a.0.total_cmp(&b.0));
+        assert!(
+            (d[0].0 / lat.step - 1.0).abs() < 2e-3,
+            "nearest tip {} vs l {}",
+            d[0].0,
+            lat.step
+        );
+        // Every neighbour at distance l lies at a multiple of 60° from +x.
+        for (dist, v) in d.iter().take_while(|(dist, _)| *dist < 1.01 * lat.step) {
+            let a = v.y.atan2(v.x).to_degrees().rem_euclid(60.0);
+            assert!(a.min(60.0 - a) < 0.2, "neighbour at {dist} has angle {a}");
+        }
+    }
+    // The interior tips have the full complement of six neighbours.
+    let interior = tips
+        .iter()
+        .filter(|t| t.distance(lat.origin) < 2.5 * lat.step)
+        .count();
+    for t in tips
+        .iter()
+        .filter(|t| t.distance(lat.origin) < 2.5 * lat.step)
+    {
+        let n = tips
+            .iter()
+            .filter(|o| (o.distance(*t) / lat.step - 1.0).abs() < 2e-3)
+            .count();
+        assert_eq!(n, 6, "tip {t} has {n} neighbours");
+    }
+    assert!(interior >= 19);
+    // The surface rises 3 C0 at the tips (Eq. 13) and the high points are the tips.
+    let c0 = (s.beta * (0.8 * h / 0.8) as f64).min(s.max_amplitude) as f32;
+    let heights = top_heights(&out, 0.01);
+    let base = heights
+        .iter()
+        .map(|(_, z)| *z)
+        .fold(f32::INFINITY, f32::min)
+        + 1.5 * c0; // lowered level
+    for (v, z) in &heights {
+        if *z - base > 2.7 * c0 {
+            let near = tips
+                .iter()
+                .map(|t| (t.truncate() - v.truncate()).length())
+                .fold(f32::INFINITY, f32::min);
+            assert!(
+                near < 0.15 * lat.step,
+                "high vertex {v} is {near} m from any tip"
+            );
+        }
+    }
+    for t in tips
+        .iter()
+        .filter(|t| t.distance(lat.origin) < 2.5 * lat.step)
+    {
+        let (_, z) = heights
+            .iter()
+            .min_by(|a, b| {
+                (a.0.truncate() - t.truncate())
+                    .length()
+                    .total_cmp(&(b.0.truncate() - t.truncate()).length())
+            })
+            .unwrap();
+        assert!(
+            (z - base) > 2.8 * c0,
+            "peak at {t} only {} C0",
+            (z - base) / c0
+        );
+    }
+    assert!(rep.vertices_added > 0);
+    assert!(((rep.volume_after / rep.volume_before) - 1.0).abs() < 1e-3);
+}
+
+#[test]
+fn no_spikes_at_all_below_the_critical_field() {
+    let sc = scene::uniform_field_scene(
+        MIN,
+        MAX,
+        SPACING,
+        SPACING,
+        Vec3::new(0.0, 0.0, 0.95 * hc()),
+        0.8,
+    );
+    let (out, rep) = run(&sc, &settings(""));
+    assert!(rep.lattices.is_empty() && rep.vertices_spiked == 0);
+    assert_eq!(out.vertices, sc.mesh.vertices);
+    assert_eq!(out.triangles, sc.mesh.triangles);
+}
+
+#[test]
+fn no_spikes_where_magnetization_is_below_critical() {
+    let h = 2.0 * hc();
+    let mut sc =
+        scene::uniform_field_scene(MIN, MAX, SPACING, SPACING, Vec3::new(0.0, 0.0, h), 0.8);
+    let mc = FluidParams::OIL_BASED.critical_magnetization() as f32;
+    // |M| = 2 M_c on the left half, 0.6 M_c on the right half.
+    for (m, p) in sc.m.values.iter_mut().zip(&sc.particles.positions) {
+        *m = Vec3::Z * if p.x < 0.04 { 2.0 * mc } else { 0.6 * mc };
+    }
+    let (out, rep) = run(&sc, &settings(""));
+    assert!(rep.vertices_spiked > 0);
+    let heights = top_heights(&out, 0.002);
+    let right: Vec<f32> = heights
+        .iter()
+        .filter(|(v, _)| v.x > 0.04 + 2.0 * SPACING)
+        .map(|(_, z)| *z)
+        .collect();
+    let left: Vec<f32> = heights
+        .iter()
+        .filter(|(v, _)| v.x < 0.04 - 2.0 * SPACING)
+        .map(|(_, z)| *z)
+        .collect();
+    let spread = |z: &[f32]| {
+        z.iter().fold(f32::MIN, |a, b| a.max(*b)) - z.iter().fold(f32::MAX, |a, b| a.min(*b))
+    };
+    assert!(
+        !right.is_empty() && spread(&right) < 1e-6,
+        "right half not flat: spread {}",
+        spread(&right)
+    );
+    assert!(
+        spread(&left) > 1e-3,
+        "no spikes on the left: spread {}",
+        spread(&left)
+    );
+    // Every tip's particles are above M_c, except the one tip past each axis' end.
+    let mc_side = rep.lattices[0]
+        .tips
+        .values()
+        .filter(|t| t.x > 0.04 + 2.0 * SPACING)
+        .count();
+    assert!(
+        mc_side <= 12,
+        "{mc_side} tips deep in the sub-critical half"
+    );
+}
+
+fn first_ring_spacing(rep: &SpikeReport) -> f32 {
+    let lat = &rep.lattices[0];
+    let ring: Vec<f32> = [(1, 0), (0, 1), (-1, 1), (-1, 0), (0, -1), (1, -1)]
+        .iter()
+        .map(|k| lat.tips[k].distance(lat.origin))
+        .collect();
+    ring.iter().sum::<f32>() / ring.len() as f32
+}
+
+#[test]
+fn tip_spacing_decreases_as_the_magnet_approaches() {
+    let (min, max) = (Vec3::ZERO, Vec3::new(0.1, 0.1, 0.01));
+    let s = settings("{vertices_per_spike: 1}");
+    let mut spacing = Vec::new();
+    for depth in [0.045f32, 0.035, 0.028] {
+        let sc = scene::dipole_scene(
+            min,
+            max,
+            0.0025,
+            0.0025,
+            &[(
+                Vec3::new(0.05, 0.05, max.z - depth),
+                Vec3::new(0.0, 0.0, 5.0),
+            )],
+            0.8,
+        );
+        let (_, rep) = run(&sc, &s);
+        assert_eq!(rep.lattices.len(), 1, "depth {depth}");
+        let lat = &rep.lattices[0];
+        // Eq. 15: l = α/|H(x0)|, with x0 straight above the magnet.
+        assert!((lat.origin.x - 0.05).abs() < 1e-4 && (lat.origin.y - 0.05).abs() < 1e-4);
+        assert!((lat.step * lat.h0 / s.alpha as f32 - 1.0).abs() < 1e-4);
+        let measured = first_ring_spacing(&rep);
+        assert!(
+            (measured / lat.step - 1.0).abs() < 0.02,
+            "ring-1 tips {measured} vs l {}",
+            lat.step
+        );
+        spacing.push(measured);
+    }
+    assert!(
+        spacing[0] > spacing[1] && spacing[1] > spacing[2],
+        "{spacing:?}"
+    );
+}
+
+#[test]
+fn enclosed_volume_is_unchanged_within_one_percent() {
+    let (min, max) = (Vec3::ZERO, Vec3::new(0.1, 0.1, 0.01));
+    let sc = scene::dipole_scene(
+        min,
+        max,
+        0.0025,
+        0.0025,
+        &[(Vec3::new(0.05, 0.05, -0.02), Vec3::new(0.0, 0.0, 4.0))],
+        0.8,
+    );
+    let (out, rep) = run(&sc, &settings("{beta: 2.0e-7, max_amplitude: 0.003}"));
+    assert!(rep.vertices_spiked > 100);
+    let v0 = volume::enclosed_volume(&sc.mesh.vertices, &sc.mesh.triangles, DVec3::ZERO);
+    let v1 = volume::enclosed_volume(&out.vertices, &out.triangles, DVec3::ZERO);
+    let change = v1 / v0 - 1.0;
+    assert!(
+        change.abs() < 0.01,
+        "volume changed by {:.3} % (uncorrected {:.3} %)",
+        100.0 * change,
+        100.0 * (rep.volume_spiked / v0 - 1.0)
+    );
+    // Without the correction the spikes do change the volume (so the check can fail).
+    let (raw, _) = run(
+        &sc,
+        &settings("{beta: 2.0e-7, max_amplitude: 0.003, preserve_volume: false}"),
+    );
+    let raw_change = volume::enclosed_volume(&raw.vertices, &raw.triangles, DVec3::ZERO) / v0 - 1.0;
+    assert!(
+        raw_change.abs() > 10.0 * change.abs(),
+        "uncorrected {raw_change}, corrected {change}"
+    );
+}
+
+#[test]
+fn two_magnets_each_map_a_pattern_and_spikes_lean_with_the_combined_field() {
+    let (min, max) = (Vec3::ZERO, Vec3::new(0.12, 0.06, 0.01));
+    let dipoles = [
+        (Vec3::new(0.03, 0.03, -0.02), Vec3::new(0.0, 0.0, 3.0)),
+        (Vec3::new(0.09, 0.03, -0.02), Vec3::new(0.0, 0.0, 3.0)),
+    ];
+    let sc = scene::dipole_scene(min, max, 0.0025, 0.0025, &dipoles, 0.8);
+    let (out, rep) = run(&sc, &settings("{vertices_per_spike: 4}"));
+    assert_eq!(rep.lattices.len(), 2);
+    assert!(
+        (rep.lattices[0].origin.x - 0.03).abs() < 1e-3
+            && (rep.lattices[1].origin.x - 0.09).abs() < 1e-3
+    );
+    // Between the magnets the field leans outward from each: a spike there is displaced sideways too.
+    let mut lean = 0.0f32;
+    for (a, b) in sc.mesh.vertices.iter().zip(&out.vertices) {
+        let d = *b - *a;
+        if a.z > max.z - 1e-6 && (a.x - 0.045).abs() < 0.005 && d.z > 1e-4 {
+            lean = lean.max(d.x.abs() / d.z);
+        }
+    }
+    assert!(lean > 0.1, "largest lean {lean}");
+}
+
+#[test]
+fn node_reports_misaligned_fields_as_an_input_error() {
+    let r = crate::registry();
+    let f = r.get("spikes").unwrap();
+    let params = validate_params(
+        &f.info().params,
+        &serde_yaml::Value::Mapping(Default::default()),
+    )
+    .unwrap();
+    let bctx = BuildContext {
+        node_id: "s".into(),
+        dt: 0.01,
+        steps: 1,
+        seed: 0,
+        out_dir: None,
+        graph_dir: ".".into(),
+    };
+    let mut node = f.build(&params, &bctx).unwrap();
+    let sc =
+        scene::uniform_field_scene(MIN, MAX, 0.004, 0.004, Vec3::new(0.0, 0.0, 2.0 * hc()), 0.8);
+    let mut m = sc.m.clone();
+    m.values.pop();
+    let inputs: Vec<Vec<Arc<Stream>>> = vec![
+        vec![Arc::new(sc.mesh.clone().into())],
+        vec![Arc::new(sc.particles.clone().into())],
+        vec![Arc::new(sc.h.clone().into())],
+        vec![Arc::new(m.into())],
+        vec![Arc::new(sc.magnets.clone().into())],
+    ];
+    let mut outputs = Vec::new();
+    let mut ctx = ProcessContext::manual(f.info(), &params, &inputs, &mut outputs, 0, 0.01);
+    let err = node.process(&mut ctx).unwrap_err().to_string();
+    assert!(
+        err.contains("input `m`") && err.contains("index-aligned"),
+        "{err}"
+    );
+    // With aligned fields it emits a spiked mesh and its metrics.
+    let inputs: Vec<Vec<Arc<Stream>>> = vec![
+        vec![Arc::new(sc.mesh.clone().into())],
+        vec![Arc::new(sc.particles.clone().into())],
+        vec![Arc::new(sc.h.clone().into())],
+        vec![Arc::new(sc.m.clone().into())],
+        vec![Arc::new(sc.magnets.clone().into())],
+    ];
+    let mut outputs = Vec::new();
+    let mut ctx = ProcessContext::manual(f.info(), &params, &inputs, &mut outputs, 0, 0.01);
+    node.process(&mut ctx).unwrap();
+    let metrics = outputs[1].as_ref().unwrap().as_metrics().unwrap().clone();
+    assert!(metrics.get("tips").unwrap() > 6.0);
+    assert!(
+        (metrics.get("m_c").unwrap() - FluidParams::OIL_BASED.critical_magnetization()).abs()
+            < 1e-9
+    );
+    assert!(metrics.get("volume_change").unwrap().abs() < 1e-3);
+}
+
+#[test]
+fn general_pattern_refuses_terms_of_different_wavenumber() {
+    let r = crate::registry();
+    let f = r.get("spikes").unwrap();
+    let v: serde_yaml::Value =
+        serde_yaml::from_str("{pattern: general, modes: [{n1: 1, n2: 0}, {n1: 1, n2: 1}]}")
+            .unwrap();
+    let params = validate_params(&f.info().params, &v).unwrap();
+    let bctx = BuildContext {
+        node_id: "s".into(),
+        dt: 0.01,
+        steps: 1,
+        seed: 0,
+        out_dir: None,
+        graph_dir: ".".into(),
+    };
+    let err = f
+        .build(&params, &bctx)
+        .err()
+        .expect("must refuse")
+        .to_string();
+    assert!(err.contains("n1² + n2²"), "{err}");
+}

@@ -4,6 +4,8 @@
 //! `--json` prints an array of records: `case`, `particles`, `median_ms`,
 //! then the case's own figures (accuracy as plain fractions).
 
+mod spikes;
+
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -72,10 +74,16 @@ pub struct Case {
 
 /// Every case, in the order they run.
 fn cases() -> Vec<Case> {
-    vec![Case {
-        name: "engine/lattice_step",
-        run: engine_overhead,
-    }]
+    vec![
+        Case {
+            name: "engine/lattice_step",
+            run: engine_overhead,
+        },
+        Case {
+            name: "spikes/frame_40960",
+            run: spikes::frame,
+        },
+    ]
 }
 
 /// Median of wall times, ms.

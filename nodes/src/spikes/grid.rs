@@ -5,10 +5,44 @@ use std::collections::HashMap;
 
 use glam::{IVec3, Vec3};
 
-/// Points bucketed in cubic cells of side `cell`.
+/// A fast, deterministic hasher for integer keys (the FxHash mixing step):
+/// the grids and refinement hash millions of small keys per frame, where
+/// SipHash's flooding resistance buys nothing.
+#[derive(Clone, Copy, Default)]
+pub struct FxHasher(u64);
+
+impl std::hash::Hasher for FxHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.write_u64(i as u64);
+    }
+    fn write_i32(&mut self, i: i32) {
+        self.write_u64(i as u32 as u64);
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.0 = (self.0.rotate_left(5) ^ i).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.write_u64(i as u64);
+    }
+}
+
+/// `HashMap` with [`FxHasher`].
+pub type FxHashMap<K, V> = HashMap<K, V, std::hash::BuildHasherDefault<FxHasher>>;
+
+/// Points bucketed in a dense grid of cubic cells (counting sort).
 pub struct PointGrid {
     cell: f32,
-    cells: HashMap<IVec3, (u32, u32)>,
+    lo: Vec3,
+    dims: IVec3,
+    starts: Vec<u32>,
     order: Vec<u32>,
 }
 
@@ -16,43 +50,85 @@ fn key(p: Vec3, cell: f32) -> IVec3 {
     (p / cell).floor().as_ivec3()
 }
 
+/// Most cells a dense grid allocates; beyond this the cells grow.
+const MAX_CELLS: f32 = 4.0e6;
+
 impl PointGrid {
-    /// Buckets `points` into cells of side `cell` (m, > 0).
+    /// Buckets `points` into cells of side `cell` (m, > 0; larger if the
+    /// points spread over more than a few million such cells).
     pub fn new(points: &[Vec3], cell: f32) -> PointGrid {
-        let mut keyed: Vec<(IVec3, u32)> = points
+        let (lo, hi) = points
             .iter()
-            .enumerate()
-            .map(|(i, p)| (key(*p, cell), i as u32))
-            .collect();
-        keyed.sort_unstable_by_key(|(k, i)| (k.x, k.y, k.z, *i));
-        let mut cells = HashMap::new();
-        let mut s = 0;
-        while s < keyed.len() {
-            let mut e = s + 1;
-            while e < keyed.len() && keyed[e].0 == keyed[s].0 {
-                e += 1;
-            }
-            cells.insert(keyed[s].0, (s as u32, e as u32));
-            s = e;
+            .fold((Vec3::MAX, Vec3::MIN), |(a, b), p| (a.min(*p), b.max(*p)));
+        let (lo, hi) = if points.is_empty() {
+            (Vec3::ZERO, Vec3::ZERO)
+        } else {
+            (lo, hi)
+        };
+        let mut cell = if cell > 0.0 && cell.is_finite() {
+            cell
+        } else {
+            1.0
+        };
+        let ext = (hi - lo).max(Vec3::splat(1e-9));
+        let count = |c: f32| ((ext / c).floor() + Vec3::ONE).element_product();
+        while count(cell) > MAX_CELLS {
+            cell *= 1.5;
+        }
+        let dims = ((ext / cell).floor() + Vec3::ONE).as_ivec3();
+        let n = (dims.x * dims.y * dims.z) as usize;
+        let index = |p: Vec3| -> usize {
+            let c = ((p - lo) / cell)
+                .floor()
+                .as_ivec3()
+                .clamp(IVec3::ZERO, dims - IVec3::ONE);
+            ((c.z * dims.y + c.y) * dims.x + c.x) as usize
+        };
+        let mut starts = vec![0u32; n + 1];
+        let keys: Vec<usize> = points.iter().map(|p| index(*p)).collect();
+        for &k in &keys {
+            starts[k + 1] += 1;
+        }
+        for i in 0..n {
+            starts[i + 1] += starts[i];
+        }
+        let mut fill = starts.clone();
+        let mut order = vec![0u32; points.len()];
+        for (i, &k) in keys.iter().enumerate() {
+            order[fill[k] as usize] = i as u32;
+            fill[k] += 1;
         }
         PointGrid {
             cell,
-            cells,
-            order: keyed.into_iter().map(|(_, i)| i).collect(),
+            lo,
+            dims,
+            starts,
+            order,
         }
     }
 
     /// Calls `f(index)` for every point in the cells overlapping the box [lo, hi].
     pub fn for_each_in_box(&self, lo: Vec3, hi: Vec3, mut f: impl FnMut(u32)) {
-        let (a, b) = (key(lo, self.cell), key(hi, self.cell));
+        let a = ((lo - self.lo) / self.cell)
+            .floor()
+            .as_ivec3()
+            .max(IVec3::ZERO);
+        let b = ((hi - self.lo) / self.cell)
+            .floor()
+            .as_ivec3()
+            .min(self.dims - IVec3::ONE);
         for z in a.z..=b.z {
             for y in a.y..=b.y {
-                for x in a.x..=b.x {
-                    if let Some(&(s, e)) = self.cells.get(&IVec3::new(x, y, z)) {
-                        for &i in &self.order[s as usize..e as usize] {
-                            f(i);
-                        }
-                    }
+                let row = ((z * self.dims.y + y) * self.dims.x) as usize;
+                if a.x > b.x {
+                    continue;
+                }
+                let (s, e) = (
+                    self.starts[row + a.x as usize],
+                    self.starts[row + b.x as usize + 1],
+                );
+                for &i in &self.order[s as usize..e as usize] {
+                    f(i);
                 }
             }
         }
@@ -67,7 +143,7 @@ impl PointGrid {
 /// Triangles bucketed by their bounding boxes, for ray casts.
 pub struct TriangleGrid {
     cell: f32,
-    cells: HashMap<IVec3, Vec<u32>>,
+    cells: FxHashMap<IVec3, Vec<u32>>,
 }
 
 /// A ray's hit: parameter t along the (unit) direction, triangle, barycentrics of vertices 1 and 2.
@@ -102,7 +178,7 @@ impl TriangleGrid {
         } else {
             1.0
         };
-        let mut cells: HashMap<IVec3, Vec<u32>> = HashMap::new();
+        let mut cells: FxHashMap<IVec3, Vec<u32>> = FxHashMap::default();
         for (i, t) in triangles.iter().enumerate() {
             if !keep[i] {
                 continue;

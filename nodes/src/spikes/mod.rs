@@ -45,7 +45,36 @@ pub fn fluid_from(p: &ParamSet, t: f64) -> FluidParams {
     }
 }
 
+/// Settings from parameters written as YAML (`"{beta: 2.0e-7}"`; empty for the
+/// defaults), evaluated at time 0: for benches, tools and tests that run
+/// [`synthesize`] outside a graph.
+pub fn settings_from_yaml(yaml: &str) -> Result<SpikeSettings, String> {
+    let v: serde_yaml::Value =
+        serde_yaml::from_str(if yaml.trim().is_empty() { "{}" } else { yaml })
+            .map_err(|e| e.to_string())?;
+    let p = ferroflow_engine::params::validate_params(&param_specs(), &v).map_err(|e| {
+        e.iter()
+            .map(|e| e.to_string())
+            .collect::<Vec<_>>()
+            .join("; ")
+    })?;
+    let mut node = SpikesNode::from_params(&p).map_err(|e| e.to_string())?;
+    node.settings(&p, 0.0).map_err(|e| e.to_string())
+}
+
 impl SpikesNode {
+    /// The node for validated parameters `p`.
+    pub fn from_params(p: &ParamSet) -> Result<SpikesNode, NodeError> {
+        let kind = match p.str("pattern") {
+            "hexagonal" => PatternKind::Hexagonal,
+            "square" => PatternKind::Square,
+            _ => PatternKind::General(modes_from(p)?),
+        };
+        let mut node = SpikesNode { kind, cached: None };
+        node.settings(p, 0.0)?;
+        Ok(node)
+    }
+
     /// Settings at time `t`: derived values (k_c, M_c, α) filled in where not given.
     pub fn settings(&mut self, p: &ParamSet, t: f64) -> Result<SpikeSettings, NodeError> {
         let fluid = fluid_from(p, t);
@@ -259,16 +288,7 @@ pub fn register(r: &mut Registry) {
     .output(PortSpec::new("mesh", StreamType::Mesh, "the surface with spikes").unit("m"))
     .output(PortSpec::new("metrics", StreamType::Metrics, "m_c, k, tips, tip_spacing, vertices, volume_change (relative)"));
     info.params = param_specs();
-    r.register_fn(info, |p, _ctx| {
-        let kind = match p.str("pattern") {
-            "hexagonal" => PatternKind::Hexagonal,
-            "square" => PatternKind::Square,
-            _ => PatternKind::General(modes_from(p)?),
-        };
-        let mut node = SpikesNode { kind, cached: None };
-        node.settings(p, 0.0)?;
-        Ok(Box::new(node))
-    });
+    r.register_fn(info, |p, _ctx| Ok(Box::new(SpikesNode::from_params(p)?)));
 }
 
 /// The terms of Eq. 12 from `modes`, checked against the paper's constraint.

@@ -6,9 +6,9 @@
 //! triangles are coplanar with their parent), so the enclosed volume does
 //! not change; attributes of new vertices are the mean of their two parents.
 
-use std::collections::HashMap;
-
 use glam::Vec3;
+
+use super::grid::FxHashMap;
 
 /// Result of a refinement.
 #[derive(Debug, Default)]
@@ -33,7 +33,7 @@ pub fn refine(
     let mut out = Refinement::default();
     let t2 = target * target;
     for _ in 0..16 {
-        let mut mids: HashMap<(u32, u32), u32> = HashMap::new();
+        let mut mids: FxHashMap<(u32, u32), u32> = FxHashMap::default();
         let mut new_parents = Vec::new();
         let n0 = vertices.len() as u32;
         for (t, &inside) in triangles.iter().zip(region.iter()) {
@@ -125,6 +125,7 @@ mod tests {
     use crate::spikes::scene::box_mesh;
     use crate::spikes::volume::enclosed_volume;
     use glam::DVec3;
+    use std::collections::HashMap;
 
     #[test]
     fn refinement_meets_the_target_inside_the_region_and_keeps_the_mesh_closed() {

@@ -77,9 +77,12 @@ pub struct Scene {
 /// Particles filling the box [min, max] at `spacing` and the box's surface
 /// with grid cell `cell` (the mesh encloses the particles' cubes exactly).
 pub fn flat_layer(min: Vec3, max: Vec3, spacing: f32, cell: f32) -> (Particles, Mesh) {
+    // A hair of slack so rounding does not drop the last lattice layer (the
+    // lattice counts floor((max - min) / spacing) cells).
+    let slack = DVec3::splat(1e-4 * spacing as f64);
     let shape = Shape::Box {
-        min: min.as_dvec3(),
-        max: max.as_dvec3(),
+        min: min.as_dvec3() - slack,
+        max: max.as_dvec3() + slack,
     };
     let positions = shape.fill(spacing as f64);
     let n = positions.len();

@@ -9,7 +9,7 @@ use super::grid::{PointGrid, TriangleGrid};
 use super::mapping::{self, Surface, TipLattice, TraceContext};
 use super::pattern::Pattern;
 use super::refine;
-use super::sample::ParticleSampler;
+use super::sample::{FieldSample, ParticleSampler};
 use super::volume;
 
 /// Everything the synthesis reads besides the mesh and fields (SI units).
@@ -232,9 +232,13 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
     refine::extend_attribute(&mut normals, &r.parents, |a, b| {
         (a + b).try_normalize().unwrap_or(a)
     });
-    let new_samples: Vec<_> = vertices[n0..].par_iter().map(|&x| sampler.at(x)).collect();
+    // New vertices take the mean of their parents' samples: linear along the
+    // coarse edges, whose length is about a particle spacing.
     let mut samples = samples;
-    samples.extend(new_samples);
+    refine::extend_attribute(&mut samples, &r.parents, |a, b| FieldSample {
+        h: 0.5 * (a.h + b.h),
+        m: 0.5 * (a.m + b.m),
+    });
     let mut weight = weight;
     weight.extend((n0..vertices.len()).map(|i| vertex_weight(normals[i], samples[i].m)));
 

@@ -12,14 +12,7 @@ use super::*;
 
 /// Settings from the node's defaults plus `yaml` overrides.
 fn settings(yaml: &str) -> SpikeSettings {
-    let v: serde_yaml::Value =
-        serde_yaml::from_str(if yaml.is_empty() { "{}" } else { yaml }).unwrap();
-    let p = validate_params(&param_specs(), &v).unwrap_or_else(|e| panic!("{e:?}"));
-    let kind = match p.str("pattern") {
-        "square" => PatternKind::Square,
-        _ => PatternKind::Hexagonal,
-    };
-    SpikesNode { kind, cached: None }.settings(&p, 0.0).unwrap()
+    settings_from_yaml(yaml).unwrap()
 }
 
 fn run(sc: &Scene, s: &SpikeSettings) -> (Mesh, SpikeReport) {

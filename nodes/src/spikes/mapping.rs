@@ -13,7 +13,7 @@
 //! fall in: barycentric weights in that triangle, applied to the tips'
 //! lattice positions in texture space (a piecewise-linear chart of the surface).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use ferroflow_engine::stream::Magnets;
 use glam::{DVec2, Quat, Vec3};
@@ -90,6 +90,9 @@ pub struct TipLattice {
     pub step: f32,
     /// Tip positions on the surface by lattice coordinates (i, j).
     pub tips: HashMap<(i32, i32), Vec3>,
+    /// Tips that fell past the surface's edge (kept where guessed, so the
+    /// surface up to its edge is covered; never grown from).
+    pub virtual_tips: HashSet<(i32, i32)>,
 }
 
 /// Where the line through `position` along `axis` meets the free surface
@@ -105,7 +108,43 @@ pub fn origin_on_axis(
     (ctx.sampler.at(p).m > ctx.m_c).then_some((p, n))
 }
 
+/// Most tips one lattice may hold (a guard against a tiny step on a huge surface).
+pub const MAX_TIPS: usize = 200_000;
+
+/// Places a tip guessed at `guess` (m): onto the surface along the field line
+/// through it, if that lands within [0.3 l, 3 l] of `from`; else the guess
+/// itself stays as a virtual tip past the surface's edge. Returns (position,
+/// on the surface and inside the mapping area, on the surface).
+fn place(
+    surface: &Surface,
+    ctx: &TraceContext,
+    guess: Vec3,
+    from: Vec3,
+    fallback: Vec3,
+    l: f32,
+    tmax: f32,
+) -> (Vec3, bool, bool, Vec3) {
+    let dir = ctx.field_direction(guess).unwrap_or(fallback);
+    let hit = surface
+        .project(guess, dir, tmax)
+        .or_else(|| surface.project(guess, fallback, tmax));
+    match hit {
+        Some((p, np)) if (0.3 * l..=3.0 * l).contains(&p.distance(from)) => {
+            (p, ctx.sampler.at(p).m > ctx.m_c, true, np)
+        }
+        _ => (guess, false, false, fallback),
+    }
+}
+
 /// Traces the tips of one pattern from origin `x0` (normal `n0`) with step `l` (m).
+///
+/// 1. Each symmetry axis is traced with Eq. 15 until a tip leaves the mapping
+///    area (that tip is kept) or the surface (a virtual tip is kept).
+/// 2. Tips between adjacent axes on ring r interpolate the axes' r-th tips (Fig. 7c).
+/// 3. "Repeatedly applying this operation to a mapping area" (§4.3): tips
+///    still missing next to tips inside the area are stepped out by l along
+///    the lattice line through them, until the area is covered; the ring
+///    (lattice distance from the origin) is limited to `max_rings`.
 pub fn trace(
     surface: &Surface,
     ctx: &TraceContext,
@@ -116,7 +155,11 @@ pub fn trace(
     l: f32,
 ) -> TipLattice {
     let mut tips = HashMap::new();
+    let mut open: HashSet<(i32, i32)> = HashSet::new();
+    let mut virtual_tips = HashSet::new();
     tips.insert((0, 0), x0);
+    open.insert((0, 0));
+    let max_ring = ctx.max_rings as i32;
     // Tangent frame at x0: the first axis is +x (turned by `orientation` about `up`) in the tangent plane.
     let reference = Quat::from_axis_angle(ctx.up, ctx.orientation) * Vec3::X;
     let e1 = (reference - n0 * reference.dot(n0))
@@ -131,25 +174,17 @@ pub fn trace(
         let tv: DVec2 = a1 * ax[0] as f64 + a2 * ax[1] as f64;
         let ang = tv.y.atan2(tv.x) as f32;
         let mut d = e1 * ang.cos() + e2 * ang.sin();
-        let mut x = x0;
-        let mut n = n0;
-        for ring in 1..=ctx.max_rings as i32 {
+        let (mut x, mut n) = (x0, n0);
+        for ring in 1..=max_ring {
             // Eq. 15: x_n = x_{n-1} + l d_{n-1}, then onto the surface along the field line.
-            let guess = x + d * l;
-            let dir = ctx.field_direction(guess).unwrap_or(n);
-            let Some((p, np)) = surface
-                .project(guess, dir, 2.0 * l)
-                .or_else(|| surface.project(guess, n, 2.0 * l))
-            else {
-                break;
-            };
-            let jump = p.distance(x);
-            if !(0.3 * l..=3.0 * l).contains(&jump) {
+            let key = (ring * ax[0], ring * ax[1]);
+            let (p, inside, on_surface, np) = place(surface, ctx, x + d * l, x, n, l, 2.0 * l);
+            tips.insert(key, p);
+            reach[s] = ring as usize;
+            if !on_surface {
+                virtual_tips.insert(key);
                 break;
             }
-            tips.insert((ring * ax[0], ring * ax[1]), p);
-            reach[s] = ring as usize;
-            let inside = ctx.sampler.at(p).m > ctx.m_c;
             // d_n: the step direction carried into the tangent plane at s_n.
             let Some(dn) = (d - np * d.dot(np)).try_normalize() else {
                 break;
@@ -158,6 +193,7 @@ pub fn trace(
             if !inside {
                 break;
             }
+            open.insert(key);
         }
     }
     // Fig. 7c: tips between axes s and s+1 on ring r interpolate the two axes' r-th tips.
@@ -167,13 +203,58 @@ pub fn trace(
         for r in 2..=rings {
             let (tp, tq) = (tips[&(r * p[0], r * p[1])], tips[&(r * q[0], r * q[1])]);
             for j in 1..r {
-                let f = j as f32 / r as f32;
-                let guess = tp.lerp(tq, f);
+                let key = ((r - j) * p[0] + j * q[0], (r - j) * p[1] + j * q[1]);
+                let guess = tp.lerp(tq, j as f32 / r as f32);
                 let tmax = (2.0 * l).max(0.5 * tp.distance(tq));
-                let dir = ctx.field_direction(guess).unwrap_or(n0);
-                if let Some((pt, _)) = surface.project(guess, dir, tmax) {
-                    tips.insert(((r - j) * p[0] + j * q[0], (r - j) * p[1] + j * q[1]), pt);
+                let from = tp.lerp(tq, (j - 1) as f32 / r as f32);
+                let spacing = tp.distance(tq) / r as f32;
+                let (pt, inside, on_surface, _) =
+                    place(surface, ctx, guess, from, n0, spacing.max(1e-9), tmax);
+                tips.insert(key, pt);
+                if !on_surface {
+                    virtual_tips.insert(key);
+                } else if inside {
+                    open.insert(key);
                 }
+            }
+        }
+    }
+    // Grow over the rest of the mapping area, one layer of neighbours at a time.
+    let ring_of = |k: (i32, i32)| ctx.pattern.ring(k.0, k.1);
+    let mut frontier: Vec<(i32, i32)> = open.iter().copied().collect();
+    while !frontier.is_empty() && tips.len() < MAX_TIPS {
+        let mut candidates: Vec<(i32, i32)> = frontier
+            .iter()
+            .flat_map(|&(i, j)| axes.iter().map(move |d| (i + d[0], j + d[1])))
+            .filter(|k| !tips.contains_key(k) && ring_of(*k) <= max_ring)
+            .collect();
+        candidates.sort_unstable();
+        candidates.dedup();
+        let mut added = Vec::new();
+        for k in candidates {
+            // The first lattice line through an open tip q1 = k − d with q2 = k − 2d known.
+            let Some((q1, q2)) = axes.iter().find_map(|d| {
+                let q1 = (k.0 - d[0], k.1 - d[1]);
+                let q2 = (k.0 - 2 * d[0], k.1 - 2 * d[1]);
+                (open.contains(&q1) && tips.contains_key(&q2)).then(|| (tips[&q1], tips[&q2]))
+            }) else {
+                continue;
+            };
+            let Some(d) = (q1 - q2).try_normalize() else {
+                continue;
+            };
+            let n = ctx.field_direction(q1).unwrap_or(n0);
+            let (p, inside, on_surface, _) = place(surface, ctx, q1 + d * l, q1, n, l, 2.0 * l);
+            added.push((k, p, inside, on_surface));
+        }
+        frontier.clear();
+        for (k, p, inside, on_surface) in added {
+            tips.insert(k, p);
+            if !on_surface {
+                virtual_tips.insert(k);
+            } else if inside {
+                open.insert(k);
+                frontier.push(k);
             }
         }
     }
@@ -183,6 +264,7 @@ pub fn trace(
         h0,
         step: l,
         tips,
+        virtual_tips,
     }
 }
 

@@ -125,6 +125,15 @@ impl Pattern {
         }
     }
 
+    /// Ring of lattice point (i, j): its distance from the origin in steps
+    /// along the symmetry axes (hexagonal: (|i| + |j| + |i + j|)/2; square: |i| + |j|).
+    pub fn ring(&self, i: i32, j: i32) -> i32 {
+        match self.kind {
+            PatternKind::Hexagonal => (i.abs() + j.abs() + (i + j).abs()) / 2,
+            _ => i.abs() + j.abs(),
+        }
+    }
+
     /// Texture coordinates of lattice point (i, j), m.
     pub fn texture_of(&self, i: i32, j: i32) -> DVec2 {
         let (a1, a2) = self.lattice();

@@ -204,16 +204,15 @@ fn no_spikes_where_magnetization_is_below_critical() {
         "no spikes on the left: spread {}",
         spread(&left)
     );
-    // Every tip's particles are above M_c, except the one tip past each axis' end.
-    let mc_side = rep.lattices[0]
-        .tips
-        .values()
-        .filter(|t| t.x > 0.04 + 2.0 * SPACING)
-        .count();
-    assert!(
-        mc_side <= 12,
-        "{mc_side} tips deep in the sub-critical half"
-    );
+    // Tips are grown only from tips inside the area: past its edge there is one layer at most.
+    let lat = &rep.lattices[0];
+    for t in lat.tips.values() {
+        assert!(
+            t.x < 0.04 + 1.5 * lat.step,
+            "tip {t} deep in the sub-critical half (l = {})",
+            lat.step
+        );
+    }
 }
 
 fn first_ring_spacing(rep: &SpikeReport) -> f32 {

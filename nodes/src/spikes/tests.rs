@@ -295,29 +295,51 @@ fn enclosed_volume_is_unchanged_within_one_percent() {
     );
 }
 
+/// Mean sideways lean d.x / d.z of the spiked top vertices with x in [x0, x1].
+fn mean_lean(before: &Mesh, after: &Mesh, top: f32, x0: f32, x1: f32) -> f32 {
+    let (mut sum, mut n) = (0.0f32, 0);
+    for (a, b) in before.vertices.iter().zip(&after.vertices) {
+        let d = *b - *a;
+        if a.z > top - 1e-6 && (x0..x1).contains(&a.x) && d.z > 1e-4 {
+            sum += d.x / d.z;
+            n += 1;
+        }
+    }
+    assert!(n > 10, "only {n} spiked vertices in [{x0}, {x1}]");
+    sum / n as f32
+}
+
 #[test]
 fn two_magnets_each_map_a_pattern_and_spikes_lean_with_the_combined_field() {
     let (min, max) = (Vec3::ZERO, Vec3::new(0.12, 0.06, 0.01));
-    let dipoles = [
-        (Vec3::new(0.03, 0.03, -0.02), Vec3::new(0.0, 0.0, 3.0)),
-        (Vec3::new(0.09, 0.03, -0.02), Vec3::new(0.0, 0.0, 3.0)),
-    ];
-    let sc = scene::dipole_scene(min, max, 0.0025, 0.0025, &dipoles, 0.8);
-    let (out, rep) = run(&sc, &settings("{vertices_per_spike: 4}"));
+    let a = (Vec3::new(0.03, 0.03, -0.02), Vec3::new(0.0, 0.0, 3.0));
+    let b = (Vec3::new(0.09, 0.03, -0.02), Vec3::new(0.0, 0.0, 3.0));
+    let s = settings("{vertices_per_spike: 4}");
+    let both = scene::dipole_scene(min, max, 0.0025, 0.0025, &[a, b], 0.8);
+    let (out, rep) = run(&both, &s);
     assert_eq!(rep.lattices.len(), 2);
     assert!(
         (rep.lattices[0].origin.x - 0.03).abs() < 1e-3
             && (rep.lattices[1].origin.x - 0.09).abs() < 1e-3
     );
-    // Between the magnets the field leans outward from each: a spike there is displaced sideways too.
-    let mut lean = 0.0f32;
-    for (a, b) in sc.mesh.vertices.iter().zip(&out.vertices) {
-        let d = *b - *a;
-        if a.z > max.z - 1e-6 && (a.x - 0.045).abs() < 0.005 && d.z > 1e-4 {
-            lean = lean.max(d.x.abs() / d.z);
-        }
-    }
-    assert!(lean > 0.1, "largest lean {lean}");
+    // Above one magnet the spikes lean outward along its field lines; on the
+    // side facing the other magnet, that magnet's field pulls them back upright.
+    let alone = scene::dipole_scene(min, max, 0.0025, 0.0025, &[a], 0.8);
+    let (out_alone, _) = run(&alone, &s);
+    let lean_alone = mean_lean(&alone.mesh, &out_alone, max.z, 0.04, 0.05);
+    let lean_both = mean_lean(&both.mesh, &out, max.z, 0.04, 0.05);
+    assert!(lean_alone > 0.2, "single magnet: lean {lean_alone}");
+    assert!(
+        lean_both < 0.8 * lean_alone,
+        "with the second magnet: lean {lean_both} vs alone {lean_alone}"
+    );
+    // On the far side of magnet A they lean outward (−x) either way.
+    let far_alone = mean_lean(&alone.mesh, &out_alone, max.z, 0.01, 0.02);
+    let far_both = mean_lean(&both.mesh, &out, max.z, 0.01, 0.02);
+    assert!(
+        far_alone < -0.2 && far_both < -0.2,
+        "far side {far_both} vs {far_alone}"
+    );
 }
 
 #[test]
@@ -398,4 +420,58 @@ fn general_pattern_refuses_terms_of_different_wavenumber() {
         .expect("must refuse")
         .to_string();
     assert!(err.contains("n1² + n2²"), "{err}");
+}
+
+#[test]
+fn square_pattern_puts_tips_on_a_square_lattice_and_alpha_overrides_the_spacing() {
+    let h = 2.0 * hc();
+    let sc = scene::uniform_field_scene(MIN, MAX, SPACING, SPACING, Vec3::new(0.0, 0.0, h), 0.8);
+    let (out, rep) = run(
+        &sc,
+        &settings("{pattern: square, alpha: 100.0, vertices_per_spike: 6}"),
+    );
+    let lat = &rep.lattices[0];
+    assert!(
+        (lat.step - 100.0 / h).abs() < 1e-6,
+        "l {} vs α/|H| {}",
+        lat.step,
+        100.0 / h
+    );
+    let tips: Vec<Vec3> = lat.tips.values().copied().collect();
+    for t in tips
+        .iter()
+        .filter(|t| t.distance(lat.origin) < 2.5 * lat.step)
+    {
+        let nb: Vec<Vec3> = tips
+            .iter()
+            .filter(|o| (o.distance(*t) / lat.step - 1.0).abs() < 2e-3)
+            .map(|o| *o - *t)
+            .collect();
+        assert_eq!(nb.len(), 4, "tip {t}");
+        for v in nb {
+            let a = v.y.atan2(v.x).to_degrees().rem_euclid(90.0);
+            assert!(a.min(90.0 - a) < 0.2, "angle {a}");
+        }
+    }
+    assert!((rep.volume_after / rep.volume_before - 1.0).abs() < 1e-3);
+    assert!(out.vertices.len() > sc.mesh.vertices.len());
+}
+
+#[test]
+fn general_pattern_of_eq_12_runs_through_the_node() {
+    let sc =
+        scene::uniform_field_scene(MIN, MAX, 0.004, 0.004, Vec3::new(0.0, 0.0, 2.0 * hc()), 0.8);
+    let s = settings(
+        "{pattern: general, modes: [{n1: 1, n2: 0, c1: 0.0, c2: 1.0}, {n1: 0, n2: 1, c1: 1.0, c2: 0.0}], vertices_per_spike: 4}",
+    );
+    let (out, rep) = run(&sc, &s);
+    assert!(rep.vertices_spiked > 0 && rep.tip_count() > 9);
+    // The origin tip is the pattern's peak (2 C0 for sin kx + sin ky).
+    let c0 = (s.beta * 2.0 * hc() as f64).min(s.max_amplitude) as f32;
+    let top = out.vertices.iter().map(|v| v.z).fold(f32::MIN, f32::max) - MAX.z;
+    assert!(
+        top > 1.6 * c0 && top < 2.2 * c0,
+        "highest point {} C0",
+        top / c0
+    );
 }

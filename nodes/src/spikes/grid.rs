@@ -242,15 +242,15 @@ impl TriangleGrid {
                                 }
                                 seen.push(ti);
                                 let t = triangles[ti as usize].map(|v| vertices[v as usize]);
-                                if let Some((tt, b)) = intersect_line(o, d, t) {
-                                    if tt.abs() <= tmax && best.is_none_or(|h| tt.abs() < h.t.abs())
-                                    {
-                                        best = Some(Hit {
-                                            t: tt,
-                                            tri: ti,
-                                            bary: b,
-                                        });
-                                    }
+                                if let Some((tt, b)) = intersect_line(o, d, t)
+                                    && tt.abs() <= tmax
+                                    && best.is_none_or(|h| tt.abs() < h.t.abs())
+                                {
+                                    best = Some(Hit {
+                                        t: tt,
+                                        tri: ti,
+                                        bary: b,
+                                    });
                                 }
                             }
                         }

@@ -174,7 +174,7 @@ impl Node for SpikesNode {
                 format!("triangle {t:?} refers past the {nv} vertices"),
             ));
         }
-        if !(particles.spacing > 0.0) && !particles.is_empty() {
+        if (particles.spacing.is_nan() || particles.spacing <= 0.0) && !particles.is_empty() {
             return Err(input_error(
                 "particles",
                 format!("particle spacing must be > 0 m, got {}", particles.spacing),
@@ -319,15 +319,15 @@ fn modes_from(p: &ParamSet) -> Result<Vec<Mode>, NodeError> {
                 "n1 and n2 cannot both be 0",
             ));
         }
-        if let Some(first) = modes.first().map(|f: &Mode| f.n1 * f.n1 + f.n2 * f.n2) {
-            if n2 != first {
-                return Err(NodeError::param(
-                    &format!("modes.{i}"),
-                    format!(
-                        "every term of Eq. 12 must share n1² + n2²: term 0 has {first}, term {i} has {n2}"
-                    ),
-                ));
-            }
+        if let Some(first) = modes.first().map(|f: &Mode| f.n1 * f.n1 + f.n2 * f.n2)
+            && n2 != first
+        {
+            return Err(NodeError::param(
+                &format!("modes.{i}"),
+                format!(
+                    "every term of Eq. 12 must share n1² + n2²: term 0 has {first}, term {i} has {n2}"
+                ),
+            ));
         }
         modes.push(m);
     }

@@ -186,10 +186,10 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
             origins.push((Some(i), x, n));
         }
     }
-    if inp.magnets.sources.is_empty() {
-        if let Some((x, n)) = best_vertex(None) {
-            origins.push((None, x, n));
-        }
+    if inp.magnets.sources.is_empty()
+        && let Some((x, n)) = best_vertex(None)
+    {
+        origins.push((None, x, n));
     }
     for (src, x0, n0) in origins {
         let h0 = sampler.at(x0).h.length();

@@ -117,6 +117,11 @@ impl SpikesNode {
             pattern,
             m_c,
             alpha,
+            min_tip_spacing: if p.has("min_tip_spacing") {
+                p.f64_at("min_tip_spacing", t)
+            } else {
+                2.0 * std::f64::consts::PI / k / 3.0
+            },
             beta: p.f64_at("beta", t),
             max_amplitude: p.f64_at("max_amplitude", t),
             up,
@@ -259,7 +264,8 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("chi", "", f.susceptibility, "initial magnetic susceptibility χ: μ̂ = μ0(1 + χ) in Eq. 16, H_c = M_c/χ").positive(),
         ParamSpec::float("m_c", "A/m", 6349.0, "override of the critical magnetization; default: Eq. 16 from the fluid parameters").positive().optional(),
         ParamSpec::float("alpha", "A", 94.0, "α of Eq. 15 (tip spacing l = α/|H(x0)|); default: pattern period × H_c, so spikes stand 2λ_c/√3 apart at onset").positive().optional(),
-        ParamSpec::float("beta", "m²/A", 1.0e-7, "β of Eq. 14: amplitude C0 = β|H| (peaks rise 3 C0 on the hexagonal pattern)").min(0.0),
+        ParamSpec::float("min_tip_spacing", "m", 3.4e-3, "floor on the tip spacing l of Eq. 15 (1/|H| would shrink it without bound near a magnet); default: λ = 2π/k over 3").positive().optional(),
+        ParamSpec::float("beta", "m²/A", 1.0e-7, "β of Eq. 14: amplitude C0 = β|H|, H the particles' field at the surface (hexagonal peaks rise 3 C0)").min(0.0),
         ParamSpec::float("max_amplitude", "m", 0.002, "cap on C0").min(0.0),
         ParamSpec::vec3("up", "", [0.0, 0.0, 1.0], "upward direction (against gravity); spikes stand on surface facing it").constant(),
         ParamSpec::float("free_surface_cos", "", 0.3, "smallest cosine between a surface normal and `up` for the free surface").min(-1.0).max(0.99).constant(),
@@ -268,7 +274,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::int("max_rings", "", 40, "most tips traced along each symmetry axis").min(1.0).constant(),
         ParamSpec::float("vertices_per_spike", "", 10.0, "refine the surface to this many edges between neighbouring tips").min(1.0).constant(),
         ParamSpec::float("min_edge", "m", 2.0e-4, "shortest edge refinement makes").positive().constant(),
-        ParamSpec::int("max_vertices", "", 2_000_000, "refinement stops at this many vertices").min(3.0).constant(),
+        ParamSpec::int("max_vertices", "", 1_000_000, "refinement stops at this many vertices").min(3.0).constant(),
         ParamSpec::float("blend_exponent", "", 2.0, "patterns of several sources blend with weights |H_source|^p").min(0.0).constant(),
         ParamSpec::bool("preserve_volume", true, "lower the surrounding surface so the enclosed volume is unchanged"),
     ]

@@ -21,6 +21,8 @@ pub struct SpikeSettings {
     pub m_c: f64,
     /// α of Eq. 15: tip spacing l = α / |H(x0)|, A.
     pub alpha: f64,
+    /// Floor on the tip spacing l, m.
+    pub min_tip_spacing: f64,
     /// β of Eq. 14: C0 = β |H|, m²/A.
     pub beta: f64,
     /// Cap on C0, m.
@@ -193,7 +195,7 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
     }
     for (src, x0, n0) in origins {
         let h0 = sampler.at(x0).h.length();
-        let l = (s.alpha / h0 as f64) as f32;
+        let l = (s.alpha / h0 as f64).max(s.min_tip_spacing) as f32;
         if !(h0 > 0.0 && l.is_finite() && l > 0.0) {
             continue;
         }

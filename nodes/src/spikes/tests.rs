@@ -227,7 +227,7 @@ fn first_ring_spacing(rep: &SpikeReport) -> f32 {
 #[test]
 fn tip_spacing_decreases_as_the_magnet_approaches() {
     let (min, max) = (Vec3::ZERO, Vec3::new(0.1, 0.1, 0.01));
-    let s = settings("{vertices_per_spike: 1}");
+    let s = settings("{vertices_per_spike: 1, min_tip_spacing: 0.001}");
     let mut spacing = Vec::new();
     for depth in [0.045f32, 0.035, 0.028] {
         let sc = scene::dipole_scene(

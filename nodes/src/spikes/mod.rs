@@ -117,6 +117,7 @@ impl SpikesNode {
             pattern,
             m_c,
             alpha,
+            max_lean: p.f64_at("max_lean", t) as f32,
             min_tip_spacing: if p.has("min_tip_spacing") {
                 p.f64_at("min_tip_spacing", t)
             } else {
@@ -124,6 +125,7 @@ impl SpikesNode {
             },
             beta: p.f64_at("beta", t),
             max_amplitude: p.f64_at("max_amplitude", t),
+            amplitude_per_spacing: p.f64_at("amplitude_per_spacing", t),
             up,
             free_surface_cos: p.f64("free_surface_cos") as f32,
             taper: p.f64_at("taper", t) as f32,
@@ -264,9 +266,11 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("chi", "", f.susceptibility, "initial magnetic susceptibility χ: μ̂ = μ0(1 + χ) in Eq. 16, H_c = M_c/χ").positive(),
         ParamSpec::float("m_c", "A/m", 6349.0, "override of the critical magnetization; default: Eq. 16 from the fluid parameters").positive().optional(),
         ParamSpec::float("alpha", "A", 94.0, "α of Eq. 15 (tip spacing l = α/|H(x0)|); default: pattern period × H_c, so spikes stand 2λ_c/√3 apart at onset").positive().optional(),
+        ParamSpec::float("max_lean", "rad", 0.7, "spikes stand along the field line, but lean at most this far from the surface normal").min(0.0).max(1.5),
         ParamSpec::float("min_tip_spacing", "m", 3.4e-3, "floor on the tip spacing l of Eq. 15 (1/|H| would shrink it without bound near a magnet); default: λ = 2π/k over 3").positive().optional(),
         ParamSpec::float("beta", "m²/A", 1.0e-7, "β of Eq. 14: amplitude C0 = β|H|, H the particles' field at the surface (hexagonal peaks rise 3 C0)").min(0.0),
         ParamSpec::float("max_amplitude", "m", 0.002, "cap on C0").min(0.0),
+        ParamSpec::float("amplitude_per_spacing", "", 0.3, "cap on C0 as a fraction of the tip spacing l (peak to valley 4.5 C0 stays near the spacing)").min(0.0),
         ParamSpec::vec3("up", "", [0.0, 0.0, 1.0], "upward direction (against gravity); spikes stand on surface facing it").constant(),
         ParamSpec::float("free_surface_cos", "", 0.3, "smallest cosine between a surface normal and `up` for the free surface").min(-1.0).max(0.99).constant(),
         ParamSpec::float("taper", "", 0.1, "spikes fade in between M_c and (1 + taper) M_c").min(0.0),

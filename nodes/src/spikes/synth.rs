@@ -21,12 +21,16 @@ pub struct SpikeSettings {
     pub m_c: f64,
     /// α of Eq. 15: tip spacing l = α / |H(x0)|, A.
     pub alpha: f64,
+    /// Largest angle between a spike and the surface normal, rad.
+    pub max_lean: f32,
     /// Floor on the tip spacing l, m.
     pub min_tip_spacing: f64,
     /// β of Eq. 14: C0 = β |H|, m²/A.
     pub beta: f64,
     /// Cap on C0, m.
     pub max_amplitude: f64,
+    /// Cap on C0 relative to the tip spacing l.
+    pub amplitude_per_spacing: f64,
     /// Upward unit direction (against gravity).
     pub up: Vec3,
     /// Smallest n·up of a free-surface triangle or vertex.
@@ -99,6 +103,23 @@ fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
     }
     let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
+}
+
+/// Direction a spike stands in: along the field line (Fig. 7, feature 3),
+/// outward, turned back toward the normal `n` where it leans more than
+/// `max_lean` (rad) so neighbouring spikes do not lie over each other.
+pub fn lean_direction(field: Option<Vec3>, n: Vec3, max_lean: f32) -> Vec3 {
+    let Some(mut d) = field else { return n };
+    if d.dot(n) < 0.0 {
+        d = -d;
+    }
+    if d.dot(n) >= max_lean.cos() {
+        return d;
+    }
+    match (d - n * d.dot(n)).try_normalize() {
+        Some(t) => n * max_lean.cos() + t * max_lean.sin(),
+        None => n,
+    }
 }
 
 /// Synthesizes the spikes of one frame: returns the spiked mesh and a report.
@@ -263,6 +284,8 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
                 return None;
             }
             let x = vertices[v];
+            // Eq. 14 with its caps: an absolute one and one relative to the tip spacing.
+            let c0 = (s.beta * samples[v].h.length() as f64).min(s.max_amplitude);
             let (mut zs, mut ws) = (0.0f64, 0.0f64);
             for (lat, t) in lattices.iter().zip(&tex) {
                 let Some(t) = t[v] else { continue };
@@ -272,18 +295,15 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
                     }
                     _ => 1.0,
                 };
-                zs += w * s.pattern.height(t.x, t.y);
+                let c = c0.min(s.amplitude_per_spacing * lat.step as f64);
+                zs += w * c * s.pattern.height(t.x, t.y);
                 ws += w;
             }
             if ws <= 0.0 {
                 return None;
             }
-            let c0 = (s.beta * samples[v].h.length() as f64).min(s.max_amplitude);
-            let mut dir = ctx.field_direction(x).unwrap_or(normals[v]);
-            if dir.dot(normals[v]) < 0.0 {
-                dir = -dir;
-            }
-            Some(dir * (weight[v] as f64 * c0 * zs / ws) as f32)
+            let dir = lean_direction(ctx.field_direction(x), normals[v], s.max_lean);
+            Some(dir * (weight[v] as f64 * zs / ws) as f32)
         })
         .collect();
     let mut carried = vec![0.0f32; vertices.len()];

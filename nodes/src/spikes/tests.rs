@@ -295,6 +295,25 @@ fn enclosed_volume_is_unchanged_within_one_percent() {
     );
 }
 
+#[test]
+fn spikes_follow_the_field_line_up_to_the_lean_limit() {
+    let n = Vec3::Z;
+    let f = Vec3::new(0.3, 0.0, 1.0).normalize();
+    assert_eq!(synth::lean_direction(Some(f), n, 0.7), f);
+    assert_eq!(
+        synth::lean_direction(Some(-f), n, 0.7),
+        f,
+        "field pointing into the fluid still gives an outward spike"
+    );
+    let flat = synth::lean_direction(Some(Vec3::new(1.0, 0.0, 0.1)), n, 0.7);
+    assert!(
+        (flat.dot(n).acos() - 0.7).abs() < 1e-5
+            && flat.x > 0.0
+            && (flat.length() - 1.0).abs() < 1e-6
+    );
+    assert_eq!(synth::lean_direction(None, n, 0.7), n);
+}
+
 /// Mean sideways lean d.x / d.z of the spiked top vertices with x in [x0, x1].
 fn mean_lean(before: &Mesh, after: &Mesh, top: f32, x0: f32, x1: f32) -> f32 {
     let (mut sum, mut n) = (0.0f32, 0);

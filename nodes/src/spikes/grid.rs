@@ -203,7 +203,9 @@ impl TriangleGrid {
     }
 
     /// Nearest hit (smallest |t|) of the line `o + t d` (d unit) with |t| ≤ `tmax`,
-    /// over the bucketed triangles. Walks the segment in half-cell steps.
+    /// over the bucketed triangles. Walks the cells the segment crosses
+    /// (3D-DDA, Amanatides & Woo): a hit lies in its triangle's bounding box,
+    /// so it is in one of the cells the triangle is bucketed in and the segment crosses.
     pub fn cast_line(
         &self,
         vertices: &[Vec3],
@@ -212,60 +214,62 @@ impl TriangleGrid {
         d: Vec3,
         tmax: f32,
     ) -> Option<Hit> {
-        let steps = ((2.0 * tmax / (0.5 * self.cell)).ceil() as usize).clamp(1, 100_000);
+        let start = o - d * tmax;
+        let len = 2.0 * tmax;
+        let mut c = key(start, self.cell);
+        let step = IVec3::new(
+            d.x.signum() as i32,
+            d.y.signum() as i32,
+            d.z.signum() as i32,
+        );
+        let mut next = Vec3::ZERO;
+        let mut delta = Vec3::ZERO;
+        for a in 0..3 {
+            if d[a].abs() < 1e-12 {
+                next[a] = f32::INFINITY;
+                delta[a] = f32::INFINITY;
+            } else {
+                let boundary = (c[a] + if d[a] > 0.0 { 1 } else { 0 }) as f32 * self.cell;
+                next[a] = (boundary - start[a]) / d[a];
+                delta[a] = self.cell / d[a].abs();
+            }
+        }
         let mut seen: Vec<u32> = Vec::new();
-        let mut last = IVec3::MAX;
         let mut best: Option<Hit> = None;
-        // Visit cells from the middle outwards so the nearest hit is found first.
-        for s in 0..=steps {
-            let off = (s as f32 / steps as f32) * tmax;
-            for sign in [1.0f32, -1.0] {
-                if s == 0 && sign < 0.0 {
-                    continue;
-                }
-                let p = o + d * (off * sign);
-                let base = key(p, self.cell);
-                if base == last {
-                    continue;
-                }
-                last = base;
-                for dz in -1..=1 {
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
-                            let Some(list) = self.cells.get(&(base + IVec3::new(dx, dy, dz)))
-                            else {
-                                continue;
-                            };
-                            for &ti in list {
-                                if seen.contains(&ti) {
-                                    continue;
-                                }
-                                seen.push(ti);
-                                let t = triangles[ti as usize].map(|v| vertices[v as usize]);
-                                if let Some((tt, b)) = intersect_line(o, d, t)
-                                    && tt.abs() <= tmax
-                                    && best.is_none_or(|h| tt.abs() < h.t.abs())
-                                {
-                                    best = Some(Hit {
-                                        t: tt,
-                                        tri: ti,
-                                        bary: b,
-                                    });
-                                }
-                            }
-                        }
+        let mut t = 0.0f32;
+        let mut visited = 0;
+        while t <= len && visited < 1_000_000 {
+            visited += 1;
+            if let Some(list) = self.cells.get(&c) {
+                for &ti in list {
+                    if seen.contains(&ti) {
+                        continue;
+                    }
+                    seen.push(ti);
+                    let p = triangles[ti as usize].map(|v| vertices[v as usize]);
+                    if let Some((tt, b)) = intersect_line(o, d, p)
+                        && tt.abs() <= tmax
+                        && best.is_none_or(|h| tt.abs() < h.t.abs())
+                    {
+                        best = Some(Hit {
+                            t: tt,
+                            tri: ti,
+                            bary: b,
+                        });
                     }
                 }
             }
-            if let Some(h) = best {
-                // No later cell can hold a nearer hit once we are a cell past it.
-                if off > h.t.abs() + 2.0 * self.cell {
-                    break;
-                }
-            }
-            if seen.len() > 4096 {
-                seen.clear();
-            }
+            // Step into the neighbouring cell whose boundary comes first.
+            let a = if next.x <= next.y && next.x <= next.z {
+                0
+            } else if next.y <= next.z {
+                1
+            } else {
+                2
+            };
+            t = next[a];
+            next[a] += delta[a];
+            c[a] += step[a];
         }
         best
     }
@@ -293,4 +297,51 @@ fn intersect_line(o: Vec3, d: Vec3, t: [Vec3; 3]) -> Option<(f32, Vec3)> {
         return None;
     }
     Some((e2.dot(q) * inv, Vec3::new(1.0 - u - v, u, v)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spikes::scene::box_mesh;
+
+    #[test]
+    fn line_casts_find_the_nearest_crossing_like_brute_force() {
+        let m = box_mesh(Vec3::ZERO, Vec3::new(0.05, 0.04, 0.01), 0.0017);
+        let keep = vec![true; m.triangles.len()];
+        let g = TriangleGrid::new(&m.vertices, &m.triangles, &keep);
+        let mut seed = 12345u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for _ in 0..300 {
+            let o = Vec3::new(
+                rnd() * 0.07 - 0.01,
+                rnd() * 0.06 - 0.01,
+                rnd() * 0.03 - 0.01,
+            );
+            let d = Vec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5).normalize();
+            let tmax = 0.005 + 0.05 * rnd();
+            let brute = m
+                .triangles
+                .iter()
+                .filter_map(|t| intersect_line(o, d, t.map(|v| m.vertices[v as usize])))
+                .map(|(t, _)| t)
+                .filter(|t| t.abs() <= tmax)
+                .fold(None, |b: Option<f32>, t| {
+                    Some(b.map_or(t, |b| if t.abs() < b.abs() { t } else { b }))
+                });
+            let hit = g
+                .cast_line(&m.vertices, &m.triangles, o, d, tmax)
+                .map(|h| h.t);
+            match (brute, hit) {
+                (None, None) => {}
+                (Some(b), Some(h)) => assert!((b.abs() - h.abs()).abs() < 1e-6, "{b} vs {h}"),
+                other => panic!(
+                    "from {o} along {d}: brute force {:?}, grid {:?}",
+                    other.0, other.1
+                ),
+            }
+        }
+    }
 }

@@ -138,10 +138,32 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
     if report.max_m <= s.m_c || mesh.triangles.is_empty() {
         return (mesh.clone(), report);
     }
-    let normals = if mesh.normals.len() == mesh.vertices.len() {
-        mesh.normals.clone()
+    // Outward is where the enclosed volume says it is: a mesh wound clockwise
+    // (negative volume) has its faces and computed normals turned around.
+    let orient = if report.volume_before < 0.0 {
+        -1.0f32
     } else {
-        volume::vertex_normals(&mesh.vertices, &mesh.triangles)
+        1.0
+    };
+    let geometric: Vec<Vec3> = volume::vertex_normals(&mesh.vertices, &mesh.triangles)
+        .into_iter()
+        .map(|n| n * orient)
+        .collect();
+    let normals = if mesh.normals.len() == mesh.vertices.len() {
+        // Given normals (smoother, from the reconstruction) when they point outward too.
+        let agree: f32 = mesh
+            .normals
+            .iter()
+            .zip(&geometric)
+            .map(|(a, b)| a.dot(*b))
+            .sum();
+        let sign = if agree < 0.0 { -1.0 } else { 1.0 };
+        mesh.normals
+            .iter()
+            .map(|n| (*n * sign).try_normalize().unwrap_or(Vec3::Z))
+            .collect()
+    } else {
+        geometric
     };
     let sampler = ParticleSampler::new(inp.positions, inp.h, inp.m, inp.spacing);
     let free_tri: Vec<bool> = mesh
@@ -152,7 +174,7 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
             (b - a)
                 .cross(c - a)
                 .try_normalize()
-                .is_some_and(|n| n.dot(s.up) > s.free_surface_cos)
+                .is_some_and(|n| orient * n.dot(s.up) > s.free_surface_cos)
         })
         .collect();
     let vertex_weight = |n: Vec3, m: f32| {
@@ -353,7 +375,10 @@ pub fn synthesize(inp: &SpikeInputs, s: &SpikeSettings) -> (Mesh, SpikeReport) {
         );
     }
     report.volume_after = volume::enclosed_volume(&vertices, &triangles, center);
-    let normals = volume::vertex_normals(&vertices, &triangles);
+    let normals = volume::vertex_normals(&vertices, &triangles)
+        .into_iter()
+        .map(|n| n * orient)
+        .collect();
     (
         Mesh {
             vertices,

@@ -494,3 +494,31 @@ fn general_pattern_of_eq_12_runs_through_the_node() {
         top / c0
     );
 }
+
+#[test]
+fn a_clockwise_mesh_gets_the_same_spikes() {
+    let h = 2.0 * hc();
+    let mut sc = scene::uniform_field_scene(MIN, MAX, 0.004, 0.004, Vec3::new(0.0, 0.0, h), 0.8);
+    let s = settings("{vertices_per_spike: 4}");
+    let (ccw, _) = run(&sc, &s);
+    for t in &mut sc.mesh.triangles {
+        t.swap(1, 2);
+    }
+    sc.mesh.normals.clear();
+    let (cw, rep) = run(&sc, &s);
+    assert!(rep.vertices_spiked > 0 && rep.volume_before < 0.0);
+    let top = |m: &Mesh| m.vertices.iter().map(|v| v.z).fold(f32::MIN, f32::max);
+    assert!(
+        (top(&cw) - top(&ccw)).abs() < 1e-6,
+        "{} vs {}",
+        top(&cw),
+        top(&ccw)
+    );
+    assert!(
+        cw.normals
+            .iter()
+            .zip(&cw.vertices)
+            .filter(|(_, v)| v.z > MAX.z + 1e-3)
+            .all(|(n, _)| n.z > -0.5)
+    );
+}

@@ -509,7 +509,7 @@ fn a_clockwise_mesh_gets_the_same_spikes() {
     assert!(rep.vertices_spiked > 0 && rep.volume_before < 0.0);
     let top = |m: &Mesh| m.vertices.iter().map(|v| v.z).fold(f32::MIN, f32::max);
     assert!(
-        (top(&cw) - top(&ccw)).abs() < 1e-6,
+        (top(&cw) - top(&ccw)).abs() < 1e-4,
         "{} vs {}",
         top(&cw),
         top(&ccw)

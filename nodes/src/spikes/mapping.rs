@@ -280,7 +280,10 @@ pub fn texture_coordinates(
     let mut best = vec![f32::NEG_INFINITY; vertices.len()];
     let mut tex = vec![None; vertices.len()];
     let l = lattice.step;
-    for &(i, j) in lattice.tips.keys() {
+    // Sorted, so ties on shared edges resolve the same way every run (HashMap order is random).
+    let mut keys: Vec<(i32, i32)> = lattice.tips.keys().copied().collect();
+    keys.sort_unstable();
+    for (i, j) in keys {
         for tri in [
             [(i, j), (i + 1, j), (i, j + 1)],
             [(i + 1, j), (i + 1, j + 1), (i, j + 1)],

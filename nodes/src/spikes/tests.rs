@@ -522,3 +522,20 @@ fn a_clockwise_mesh_gets_the_same_spikes() {
             .all(|(n, _)| n.z > -0.5)
     );
 }
+
+#[test]
+fn synthesis_is_deterministic() {
+    let sc = scene::dipole_scene(
+        Vec3::ZERO,
+        Vec3::new(0.06, 0.06, 0.01),
+        0.0025,
+        0.0025,
+        &[(Vec3::new(0.03, 0.03, -0.015), Vec3::new(0.0, 0.0, 2.0))],
+        0.8,
+    );
+    let s = settings("{vertices_per_spike: 6}");
+    let (a, ra) = run(&sc, &s);
+    let (b, _) = run(&sc, &s);
+    assert!(ra.vertices_spiked > 0);
+    assert!(a == b, "two runs on the same frame differ");
+}

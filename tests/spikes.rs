@@ -28,3 +28,110 @@ fn spikes_bench_case_reports_a_40960_particle_frame() {
     );
     assert!(case["tips"].as_u64().is_some_and(|n| n > 50), "{case}");
 }
+
+mod graph {
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+
+    use ferroflow_engine::prelude::*;
+    use ferroflow_engine::run::BoxError;
+    use ferroflow_nodes::spikes::scene;
+    use glam::Vec3;
+
+    /// Test node `flat_layer_frame`: a flat layer (8 × 8 × 0.8 cm, 4 mm
+    /// particles) in a uniform normal field `field` (A/m, keyframeable), M = 0.8 H.
+    struct Frame;
+    impl Node for Frame {
+        fn process(&mut self, ctx: &mut ProcessContext<'_>) -> Result<(), NodeError> {
+            let h = ctx.params().f64_at("field", ctx.time) as f32;
+            let sc = scene::uniform_field_scene(
+                Vec3::ZERO,
+                Vec3::new(0.08, 0.08, 0.008),
+                0.004,
+                0.004,
+                Vec3::new(0.0, 0.0, h),
+                0.8,
+            );
+            ctx.emit("mesh", sc.mesh);
+            ctx.emit("particles", sc.particles);
+            ctx.emit("h", sc.h);
+            ctx.emit("m", sc.m);
+            ctx.emit("magnets", sc.magnets);
+            Ok(())
+        }
+    }
+
+    fn registry() -> Registry {
+        let mut r = ferroflow_nodes::registry();
+        r.register_fn(
+            NodeTypeInfo::new("flat_layer_frame", "test: a flat layer in a uniform field")
+                .output(PortSpec::new("mesh", StreamType::Mesh, "surface"))
+                .output(PortSpec::new(
+                    "particles",
+                    StreamType::Particles,
+                    "particles",
+                ))
+                .output(PortSpec::new("h", StreamType::VectorField, "H"))
+                .output(PortSpec::new("m", StreamType::VectorField, "M"))
+                .output(PortSpec::new("magnets", StreamType::Magnets, "source"))
+                .param(ParamSpec::float("field", "A/m", 16000.0, "normal field")),
+            |_, _| Ok(Box::new(Frame)),
+        );
+        r
+    }
+
+    /// (step, highest point of the spiked mesh above the layer, tips) per step.
+    #[derive(Default)]
+    struct Capture(Vec<(u64, f32, f64)>);
+    impl Observer for Capture {
+        fn name(&self) -> &str {
+            "capture"
+        }
+        fn on_output(
+            &mut self,
+            g: &Graph,
+            node: usize,
+            port: usize,
+            step: u64,
+            _: f64,
+            v: &Arc<Stream>,
+        ) -> Result<(), BoxError> {
+            let n = &g.nodes[node];
+            if n.id.as_str() != "spikes" {
+                return Ok(());
+            }
+            match (n.info.outputs[port].name.as_str(), v.as_ref()) {
+                ("mesh", Stream::Mesh(m)) => {
+                    let top = m.vertices.iter().map(|v| v.z).fold(f32::MIN, f32::max) - 0.008;
+                    self.0.push((step, top, 0.0));
+                }
+                ("metrics", Stream::Metrics(m)) => {
+                    self.0.last_mut().unwrap().2 = m.get("tips").unwrap()
+                }
+                _ => {}
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn fading_field_flattens_the_surface_in_a_yaml_graph() {
+        // Fig. 10: the field falls from 2 H_c through H_c to zero; H_c = M_c/χ ≈ 7.94 kA/m.
+        let yaml = "clock: {dt: 0.1, steps: 4}\nnodes:\n  - id: frame\n    type: flat_layer_frame\n    params: {field: {keys: [[0.0, 16000], [0.1, 12000], [0.2, 7000], [0.3, 0]]}}\n  - id: spikes\n    type: spikes\n    inputs: {mesh: frame/mesh, particles: frame/particles, h: frame/h, m: frame/m, magnets: frame/magnets}\n";
+        let reg = registry();
+        let graph = load_graph_str(yaml, "fade.yaml", &[], &reg).unwrap_or_else(|d| panic!("{d}"));
+        let mut engine = Engine::new(graph, &reg, None).unwrap_or_else(|d| panic!("{d}"));
+        let mut cap = Capture::default();
+        engine
+            .run(4, &mut [&mut cap], &AtomicBool::new(false))
+            .unwrap();
+        let c = cap.0;
+        assert_eq!(c.len(), 4, "{c:?}");
+        assert!(c[0].1 > c[1].1 && c[1].1 > 1e-3 && c[0].2 > 0.0, "{c:?}");
+        assert!(
+            c[2].1.abs() < 1e-7 && c[2].2 == 0.0,
+            "below the critical field the surface is flat: {c:?}"
+        );
+        assert!(c[3].1.abs() < 1e-7, "{c:?}");
+    }
+}

@@ -6,6 +6,8 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod plugins;
+mod render;
 mod scheduler;
 mod spikes;
 mod validation;

@@ -3,6 +3,7 @@
 use ferroflow_engine::node::Registry;
 
 pub mod lattice;
+pub mod render;
 pub mod spikes;
 
 /// A registry holding every built-in node type.
@@ -15,5 +16,6 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    render::register(r);
     spikes::register(r);
 }

@@ -4,6 +4,7 @@
 //! `--json` prints an array of records: `case`, `particles`, `median_ms`,
 //! then the case's own figures (accuracy as plain fractions).
 
+mod render;
 mod spikes;
 
 use std::process::ExitCode;
@@ -78,6 +79,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "engine/lattice_step",
             run: engine_overhead,
+        },
+        Case {
+            name: "render/spiked_plate_640x480",
+            run: render::spiked_plate_frame,
         },
         Case {
             name: "spikes/frame_40960",

@@ -9,4 +9,5 @@ mod cli;
 mod plugins;
 mod render;
 mod scheduler;
+mod spikes;
 mod validation;

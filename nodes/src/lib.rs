@@ -4,6 +4,7 @@ use ferroflow_engine::node::Registry;
 
 pub mod lattice;
 pub mod render;
+pub mod spikes;
 
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
@@ -16,4 +17,5 @@ pub fn registry() -> Registry {
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
     render::register(r);
+    spikes::register(r);
 }

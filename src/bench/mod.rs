@@ -5,6 +5,7 @@
 //! then the case's own figures (accuracy as plain fractions).
 
 mod render;
+mod spikes;
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -82,6 +83,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "render/spiked_plate_640x480",
             run: render::spiked_plate_frame,
+        },
+        Case {
+            name: "spikes/frame_40960",
+            run: spikes::frame,
         },
     ]
 }

@@ -2,7 +2,12 @@
 
 use ferroflow_engine::node::Registry;
 
+pub mod force;
 pub mod lattice;
+pub mod magnetization;
+pub mod magnets;
+#[cfg(test)]
+mod testutil;
 
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
@@ -14,4 +19,7 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    magnets::register(r);
+    magnetization::register(r);
+    force::register(r);
 }

@@ -1,0 +1,199 @@
+//! `magnetization`: the field at every particle including the field of every
+//! other magnetized particle (paper Eq. 5–7), solved to a relative residual.
+//!
+//! Each particle is a small magnetizable sphere of volume V carrying the
+//! moment V·M. The total (Maxwell) field at particle i is
+//! H_i = H0_i − M_i/3 + V Σ_j T(x_i − x_j) M_j: the sources' field, the
+//! particle's own field (−M/3, the Lorentz cavity term of a sphere) and the
+//! smoothed dipole field of all others ([`kernel`]). With M = f(H) (linear χ or
+//! Langevin) this is solved by conjugate gradients ([`solve`]), warm-started
+//! from the previous step, the dipole sum by Barnes–Hut or directly ([`tree`]).
+
+pub mod kernel;
+mod simd;
+pub mod solve;
+pub mod tree;
+
+use std::sync::Arc;
+
+use ferroflow_engine::prelude::*;
+use glam::Vec3;
+
+pub use solve::{Law, SolveReport, SolveSettings, langevin};
+pub use tree::{DipoleSum, Method};
+
+/// The node's state: the last magnetization, for the warm start.
+struct MagnetizationNode {
+    warm: Vec<Vec3>,
+}
+
+/// Reads the magnetization law at time `t`.
+fn law_at(p: &ParamSet, t: f64) -> Law {
+    let chi = p.f64_at("susceptibility", t);
+    match p.str("law") {
+        "langevin" => Law::Langevin {
+            chi0: chi,
+            ms: p.f64_at("saturation", t),
+        },
+        _ => Law::Linear { chi },
+    }
+}
+
+/// The summation method from the parameters.
+pub fn method_from(p: &ParamSet) -> Method {
+    match p.str("method") {
+        "direct" => Method::Direct,
+        _ => Method::Tree {
+            theta: p.f64("theta") as f32,
+            leaf_size: p.int("leaf_size") as usize,
+        },
+    }
+}
+
+/// Sums the multi-input `h0` into one field of `n` values.
+pub fn sum_sources<'a>(
+    fields: impl Iterator<Item = &'a Stream>,
+    n: usize,
+) -> Result<Vec<Vec3>, NodeError> {
+    let mut h0 = vec![Vec3::ZERO; n];
+    for (k, s) in fields.enumerate() {
+        let f = s.as_vector_field().ok_or_else(|| NodeError::Input {
+            port: "h0".into(),
+            message: format!("source {k} is not a vector field"),
+        })?;
+        if f.values.len() != n {
+            return Err(NodeError::Input {
+                port: "h0".into(),
+                message: format!(
+                    "source {k} (`{}`) has {} values but the particles number {n}",
+                    f.name,
+                    f.values.len()
+                ),
+            });
+        }
+        for (a, b) in h0.iter_mut().zip(&f.values) {
+            *a += *b;
+        }
+    }
+    Ok(h0)
+}
+
+impl Node for MagnetizationNode {
+    fn process(&mut self, ctx: &mut ProcessContext<'_>) -> Result<(), NodeError> {
+        let particles = ctx.particles("particles").ok_or_else(|| NodeError::Input {
+            port: "particles".into(),
+            message: "no particles yet".into(),
+        })?;
+        let n = particles.len();
+        let h0 = sum_sources(ctx.inputs("h0"), n)?;
+        let p = ctx.params();
+        let volume = if p.has("particle_volume") {
+            p.f64_at("particle_volume", ctx.time)
+        } else {
+            particles.particle_volume() as f64
+        };
+        if !(volume > 0.0) {
+            return Err(NodeError::Input {
+                port: "particles".into(),
+                message: format!(
+                    "particle spacing {} m gives particle volume {volume} m³; set `particle_volume` (m³, > 0)",
+                    particles.spacing
+                ),
+            });
+        }
+        let h = (p.f64("smoothing") * volume.cbrt()) as f32;
+        let law = law_at(p, ctx.time);
+        let settings = SolveSettings {
+            tolerance: p.f64("tolerance"),
+            max_iterations: p.int("max_iterations") as usize,
+            volume,
+        };
+        let mut sum = DipoleSum::new(&particles.positions, h, method_from(p));
+        if self.warm.len() != n {
+            // Cold start: each particle as an isolated sphere in H0.
+            self.warm = h0
+                .iter()
+                .map(|x| {
+                    let chi = law.secant_chi(x.as_dvec3().length()) as f32;
+                    *x * (3.0 * chi / (3.0 + chi))
+                })
+                .collect();
+        }
+        let mut hfield = vec![Vec3::ZERO; n];
+        let rep = solve::solve(&mut sum, law, &h0, &mut self.warm, &mut hfield, &settings);
+        if !rep.converged {
+            tracing::warn!(
+                step = ctx.step,
+                residual = rep.residual,
+                evaluations = rep.evaluations,
+                "magnetization did not reach its tolerance"
+            );
+        }
+        let mut metrics = Metrics::default();
+        metrics.push("evaluations", rep.evaluations as f64);
+        metrics.push("outer_iterations", rep.outer as f64);
+        metrics.push("residual", rep.residual);
+        metrics.push("converged", if rep.converged { 1.0 } else { 0.0 });
+        let mean_m = solve::mean(&self.warm);
+        metrics.push("mean_m_x", mean_m.x);
+        metrics.push("mean_m_y", mean_m.y);
+        metrics.push("mean_m_z", mean_m.z);
+        let max_h = hfield.iter().map(|v| v.length()).fold(0.0f32, f32::max);
+        metrics.push("max_h", max_h as f64);
+        let positions = particles.positions.clone();
+        ctx.emit(
+            "h",
+            VectorField {
+                name: "h".into(),
+                positions: positions.clone(),
+                values: hfield,
+            },
+        );
+        ctx.emit(
+            "m",
+            VectorField {
+                name: "m".into(),
+                positions,
+                values: self.warm.clone(),
+            },
+        );
+        ctx.emit_arc("metrics", Arc::new(metrics.into()));
+        Ok(())
+    }
+}
+
+/// The parameter declarations (shared with the bench).
+pub fn param_specs() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::choice("law", &["linear", "langevin"], "linear", "magnetization law: M = χH, or M = Ms L(3χ0 H/Ms) (Yoshikawa et al. 2011)").constant(),
+        ParamSpec::float("susceptibility", "", 1.0, "χ (linear) or initial susceptibility χ0 (langevin); > 0").positive(),
+        ParamSpec::float("saturation", "A/m", 30e3, "saturation magnetization Ms (langevin only)").positive(),
+        ParamSpec::float("particle_volume", "m³", 0.0, "volume V of one particle (default: the particles' spacing³)").positive().optional(),
+        ParamSpec::float("smoothing", "", 1.5, "near-field smoothing radius h as a multiple of V^(1/3); exact dipole field beyond h").positive().constant(),
+        ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: Barnes–Hut octree (N log N) or direct (N², the reference)").constant(),
+        ParamSpec::float("theta", "", 0.18, "Barnes–Hut opening angle, the accuracy parameter: relative RMS error of the particle field ≈ 0.1·θ³ (below 0.15·θ³)").positive().max(1.0).constant(),
+        ParamSpec::int("leaf_size", "", 16, "most particles in an octree leaf").min(1.0).max(4096.0),
+        ParamSpec::float("tolerance", "", 1e-4, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops").positive().max(0.5).constant(),
+        ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
+    ]
+}
+
+/// Registers `magnetization`.
+pub fn register(r: &mut Registry) {
+    let mut info = NodeTypeInfo::new(
+        "magnetization",
+        "Solves for the magnetization of every particle in the field of the sources and of all other particles (Eq. 5–7): linear or Langevin law, CG to a relative residual, Barnes–Hut or direct dipole sum.",
+    )
+    .input(PortSpec::new("particles", StreamType::Particles, "the fluid particles"))
+    .input(PortSpec::new("h0", StreamType::VectorField, "field of each source at the particles; all inputs add").multi().unit("A/m"))
+    .output(PortSpec::new("h", StreamType::VectorField, "total field H at each particle").unit("A/m"))
+    .output(PortSpec::new("m", StreamType::VectorField, "magnetization M at each particle").unit("A/m"))
+    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, mean_m_{x,y,z} (A/m), max_h (A/m)"));
+    info.params = param_specs();
+    r.register_fn(info, |_p, _ctx| {
+        Ok(Box::new(MagnetizationNode { warm: Vec::new() }))
+    });
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,160 @@
+//! Physics checks of the magnetization solve against analytic magnetostatics.
+
+use glam::Vec3;
+
+use super::solve::{Law, langevin, mean};
+use crate::testutil::{field, run_graph};
+
+fn sphere_graph(extra: &str, field_z: f64) -> String {
+    format!(
+        "clock: {{dt: 0.001, steps: 1}}
+nodes:
+  - {{id: ball, type: lattice, params: {{shape: sphere, radius: 0.01, spacing: 0.001}}}}
+  - {{id: coils, type: uniform_field, params: {{field: [0, 0, {field_z}]}}, inputs: {{particles: ball/particles}}}}
+  - id: mag
+    type: magnetization
+    params: {{ {extra} }}
+    inputs: {{particles: ball/particles, h0: [coils/h0]}}
+"
+    )
+}
+
+#[test]
+fn sphere_magnetization_matches_analytic_for_chi_half_one_and_three() {
+    let h0 = 1e4;
+    for chi in [0.5, 1.0, 3.0] {
+        for method in ["tree", "direct"] {
+            let yaml = sphere_graph(&format!("susceptibility: {chi}, method: {method}"), h0);
+            let out = run_graph(&yaml, 1).unwrap();
+            let m = mean(&field(&out, "mag/m").values);
+            let want = 3.0 * chi / (3.0 + chi) * h0;
+            let err = m.z / want - 1.0;
+            assert!(
+                err.abs() < 0.03,
+                "chi {chi} {method}: mean M {m} vs {want} ({err:+.4})"
+            );
+            assert!(m.x.abs() < 1e-3 * want && m.y.abs() < 1e-3 * want);
+            // Inside, H = H0 − M/3 and M = χH.
+            let h = mean(&field(&out, "mag/h").values);
+            assert!(
+                (h.z / (h0 - m.z / 3.0) - 1.0).abs() < 0.03,
+                "chi {chi}: H {h}"
+            );
+            let metrics = out["mag/metrics"].as_metrics().unwrap();
+            assert_eq!(metrics.get("converged"), Some(1.0), "{metrics:?}");
+        }
+    }
+}
+
+#[test]
+fn langevin_sphere_satisfies_the_saturating_law_with_its_demagnetizing_field() {
+    // Strong field: M close to Ms. Scalar reference: M = Ms L(3χ0 (H0 − M/3)/Ms).
+    let (chi0, ms, h0) = (2.0, 20e3, 1e5);
+    let yaml = sphere_graph(
+        &format!("law: langevin, susceptibility: {chi0}, saturation: {ms}, tolerance: 1.0e-5"),
+        h0,
+    );
+    let out = run_graph(&yaml, 1).unwrap();
+    let m = mean(&field(&out, "mag/m").values).z;
+    let mut want = 0.0;
+    for _ in 0..200 {
+        want = ms * langevin(3.0 * chi0 * (h0 - want / 3.0) / ms);
+    }
+    assert!(m < ms, "{m}");
+    assert!((m / want - 1.0).abs() < 0.01, "{m} vs {want}");
+    // Far below saturation the same node is linear with slope χ0.
+    let out = run_graph(
+        &sphere_graph(
+            &format!("law: langevin, susceptibility: {chi0}, saturation: {ms}"),
+            10.0,
+        ),
+        1,
+    )
+    .unwrap();
+    let m = mean(&field(&out, "mag/m").values).z;
+    let lin = 3.0 * chi0 / (3.0 + chi0) * 10.0;
+    assert!((m / lin - 1.0).abs() < 0.03, "{m} vs {lin}");
+    let _ = Law::Linear { chi: 1.0 };
+}
+
+#[test]
+fn negative_susceptibility_and_zero_volume_are_refused_before_the_first_step() {
+    let e = run_graph(&sphere_graph("susceptibility: -1.0", 1e4), 1).unwrap_err();
+    assert!(
+        e.contains("susceptibility") && e.contains("> 0") && e.contains("test.yaml:7"),
+        "{e}"
+    );
+    let e = run_graph(&sphere_graph("particle_volume: 0", 1e4), 1).unwrap_err();
+    assert!(e.contains("particle_volume") && e.contains("> 0"), "{e}");
+}
+
+#[test]
+fn magnet_exactly_on_a_particle_gives_finite_h_m_and_force() {
+    // The lattice has a particle at the origin; the magnet sits on it.
+    let yaml = "clock: {dt: 0.001, steps: 2}
+nodes:
+  - {id: box, type: lattice, params: {shape: box, min: [-0.0045, -0.0045, -0.0045], max: [0.0045, 0.0045, 0.0045], spacing: 0.001}}
+  - {id: magnet, type: dipole_magnets, params: {magnets: [{position: [0, 0, 0], moment: [0, 0, 1.0]}]}, inputs: {particles: box/particles}}
+  - {id: mag, type: magnetization, params: {susceptibility: 3.0}, inputs: {particles: box/particles, h0: [magnet/h0]}}
+  - {id: force, type: magnetic_force, inputs: {particles: box/particles, h: mag/h, m: mag/m}}
+";
+    // The engine stops with an error on any NaN or infinity, so success means finite.
+    let out = run_graph(yaml, 2).unwrap();
+    let f = field(&out, "force/force");
+    assert!(f.values.iter().all(|v| v.is_finite()));
+    let m = field(&out, "mag/m");
+    assert!(m.values.iter().all(|v| v.is_finite() && v.length() < 1e12));
+}
+
+#[test]
+fn blob_below_a_magnet_is_pulled_toward_it() {
+    let magnet = Vec3::new(0.0, 0.0, 0.03);
+    let yaml = format!(
+        "clock: {{dt: 0.001, steps: 1}}
+nodes:
+  - {{id: blob, type: lattice, params: {{shape: sphere, radius: 0.008, spacing: 0.001}}}}
+  - {{id: magnet, type: dipole_magnets, params: {{magnets: [{{position: [0, 0, {}], moment: [0, 0, 1.0]}}]}}, inputs: {{particles: blob/particles}}}}
+  - {{id: mag, type: magnetization, params: {{susceptibility: 1.0}}, inputs: {{particles: blob/particles, h0: [magnet/h0]}}}}
+  - {{id: force, type: magnetic_force, inputs: {{particles: blob/particles, h: mag/h, m: mag/m}}}}
+",
+        magnet.z
+    );
+    let out = run_graph(&yaml, 1).unwrap();
+    let f = field(&out, "force/force");
+    let total: Vec3 = f.values.iter().copied().sum();
+    let toward = magnet.normalize();
+    assert!(
+        total.dot(toward) > 0.99 * total.length(),
+        "net force {total}"
+    );
+    let pulled = f
+        .positions
+        .iter()
+        .zip(&f.values)
+        .filter(|(x, v)| v.dot(magnet - **x) > 0.0)
+        .count();
+    assert!(
+        pulled as f64 > 0.95 * f.values.len() as f64,
+        "{pulled} of {}",
+        f.values.len()
+    );
+    // Magnitude: for the linear fluid f ≈ μ0 χ ∇(H²/2); check the centre within 20 %.
+    let x0 = Vec3::ZERO;
+    let i0 = f
+        .positions
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.distance(x0).total_cmp(&b.1.distance(x0)))
+        .unwrap()
+        .0;
+    let h = field(&out, "mag/h").values[i0];
+    let m = field(&out, "mag/m").values[i0];
+    // On the axis of a dipole |H| ∝ z⁻³, so ∂|H|/∂z = 3|H|/d with d the distance to the magnet.
+    let d = (magnet - f.positions[i0]).length();
+    let want = crate::magnets::MU0 as f32 * m.length() * 3.0 * h.length() / d;
+    assert!(
+        (f.values[i0].z / want - 1.0).abs() < 0.2,
+        "{} vs {want}",
+        f.values[i0].z
+    );
+}

@@ -1,0 +1,64 @@
+//! Test helper: runs a YAML graph of built-in nodes and keeps the last value
+//! of every output.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use ferroflow_engine::prelude::*;
+use ferroflow_engine::run::BoxError;
+
+#[derive(Default)]
+struct Keep {
+    last: BTreeMap<String, Arc<Stream>>,
+}
+
+impl Observer for Keep {
+    fn name(&self) -> &str {
+        "test observer"
+    }
+    fn on_output(
+        &mut self,
+        graph: &Graph,
+        node: usize,
+        port: usize,
+        _step: u64,
+        _time: f64,
+        value: &Arc<Stream>,
+    ) -> Result<(), BoxError> {
+        let g = &graph.nodes[node];
+        let key = format!("{}/{}", g.id.as_str(), g.info.outputs[port].name);
+        self.last.insert(key, value.clone());
+        Ok(())
+    }
+}
+
+/// Runs `yaml` for `steps` steps; returns the last value of each output by `node/port`.
+pub fn run_graph(yaml: &str, steps: u64) -> Result<BTreeMap<String, Arc<Stream>>, String> {
+    let registry = crate::registry();
+    let graph = load_graph_str(yaml, "test.yaml", &[], &registry).map_err(|d| d.to_string())?;
+    let mut engine = Engine::new(graph, &registry, None).map_err(|d| d.to_string())?;
+    let mut keep = Keep::default();
+    engine
+        .run(steps, &mut [&mut keep], &AtomicBool::new(false))
+        .map_err(|e| format!("{:#}", anyhow_like(&e)))?;
+    Ok(keep.last)
+}
+
+fn anyhow_like(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut c = e.source();
+    while let Some(x) = c {
+        s.push_str(": ");
+        s.push_str(&x.to_string());
+        c = x.source();
+    }
+    s
+}
+
+/// The vector field on output `key`.
+pub fn field<'a>(out: &'a BTreeMap<String, Arc<Stream>>, key: &str) -> &'a VectorField {
+    out.get(key)
+        .and_then(|s| s.as_vector_field())
+        .unwrap_or_else(|| panic!("no vector field on {key}"))
+}

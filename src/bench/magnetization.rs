@@ -1,0 +1,158 @@
+//! `magnetization/...`: the dipole sum and the solve for a flat layer of
+//! ferrofluid (64 mm × 64 mm × 10 mm at 40,960 particles, 1 mm spacing;
+//! the other sizes change the footprint) above a magnet, χ = 1.
+//!
+//! Records per size N: `magnetization/tree` (the fast sum: `median_ms` per
+//! field evaluation of all N particles with the tree built; `rel_error` the
+//! RMS relative error against the direct sum at 4,096 sampled particles;
+//! `build_ms` for the tree and interaction lists, once per step; `solve_ms`
+//! and `iterations` of a whole solve from a cold start to relative residual
+//! 1e-4) and `magnetization/direct` (the O(N²) sum, `median_ms` per evaluation).
+
+use anyhow::Result;
+use ferroflow_nodes::lattice::Shape;
+use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
+use ferroflow_nodes::magnetization::tree::{direct_field_at, rms_relative_error};
+use ferroflow_nodes::magnetization::{DipoleSum, Method};
+use ferroflow_nodes::magnets::field_of_dipoles;
+use glam::{DVec3, Vec3};
+use std::time::Instant;
+
+use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+
+/// Default fast-sum settings (the node's defaults).
+pub const THETA: f32 = 0.18;
+/// Most particles per leaf.
+pub const LEAF: usize = 16;
+const SPACING: f64 = 0.001;
+
+fn layer(n_side: usize) -> Vec<Vec3> {
+    let w = n_side as f64 * SPACING;
+    Shape::Box {
+        min: DVec3::new(-w / 2.0, -w / 2.0, 0.0),
+        max: DVec3::new(w / 2.0, w / 2.0, 10.0 * SPACING),
+    }
+    .fill(SPACING)
+}
+
+/// CPU time of this process (all threads), ms, from /proc (10 ms ticks); NaN elsewhere.
+fn process_cpu_ms() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the parenthesised command name; utime and stime are the 14th and 15th.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    // `rest` starts at field 3 (state), so utime and stime are at 11 and 12.
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| {
+        f.get(i)
+            .and_then(|x| x.parse::<f64>().ok())
+            .unwrap_or(f64::NAN)
+    };
+    (tick(11) + tick(12)) * 10.0
+}
+
+/// Median wall time per call (ms) and mean CPU time per call (ms, all threads).
+fn timed(reps: usize, mut f: impl FnMut()) -> (f64, f64) {
+    let c0 = process_cpu_ms();
+    let wall = median_ms(time_ms(reps, &mut f));
+    (wall, (process_cpu_ms() - c0) / reps as f64)
+}
+
+pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
+    let theta = std::env::var("FF_THETA")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(THETA);
+    let leaf = std::env::var("FF_LEAF")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(LEAF);
+    let mut out = Vec::new();
+    let sides: Vec<usize> = std::env::var("FF_SIDES")
+        .ok()
+        .map(|s| s.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or(vec![32, 64, 128]);
+    for n_side in sides {
+        let pos = layer(n_side);
+        let n = pos.len();
+        let magnet = ferroflow_engine::stream::FieldSource {
+            kind: ferroflow_engine::stream::SourceKind::Dipole,
+            label: "magnet".into(),
+            position: Vec3::new(0.0, 0.0, -0.02),
+            moment: Vec3::new(0.0, 0.0, 1.0),
+            field: Vec3::ZERO,
+            length: 0.0,
+            radius: 0.0,
+        };
+        let h0 = field_of_dipoles(&[magnet], &pos, 1e-3);
+        let v = SPACING.powi(3);
+        let h = (1.5 * SPACING) as f32;
+        let method = Method::Tree {
+            theta,
+            leaf_size: leaf,
+        };
+        let t = Instant::now();
+        let mut sum = DipoleSum::new(&pos, h, method);
+        let build_ms = t.elapsed().as_secs_f64() * 1e3;
+        // A whole solve from a cold start (includes the tree build).
+        let law = Law::Linear { chi: 1.0 };
+        let settings = SolveSettings {
+            tolerance: 1e-4,
+            max_iterations: 200,
+            volume: v,
+        };
+        let t = Instant::now();
+        let mut s2 = DipoleSum::new(&pos, h, method);
+        let mut m: Vec<Vec3> = h0.iter().map(|x| *x * 0.75).collect();
+        let mut hf = vec![Vec3::ZERO; n];
+        let rep = solve(&mut s2, law, &h0, &mut m, &mut hf, &settings);
+        let solve_ms = t.elapsed().as_secs_f64() * 1e3;
+        let moments: Vec<Vec3> = m.iter().map(|x| *x * v as f32).collect();
+        let mut field = vec![Vec3::ZERO; n];
+        let reps = if opts.quick { 10 } else { 30 };
+        let (fast_ms, fast_cpu) = timed(reps, || sum.field(&moments, &mut field));
+        // Error against the direct sum at a deterministic sample of particles.
+        let stride = (n / 4096).max(1);
+        let sample: Vec<usize> = (0..n).step_by(stride).collect();
+        let reference = direct_field_at(&pos, &moments, h, &sample);
+        let approx: Vec<Vec3> = sample.iter().map(|&i| field[i]).collect();
+        let err = rms_relative_error(&approx, &reference);
+        let (near, far) = sum.interaction_counts();
+        out.push(
+            BenchRecord::new("magnetization/tree", n, fast_ms)
+                .with("rel_error", err)
+                .with("cpu_ms", fast_cpu)
+                .with("threads", rayon::current_num_threads() as u64)
+                .with("theta", theta as f64)
+                .with("leaf_size", leaf as u64)
+                .with("build_ms", build_ms)
+                .with("solve_ms", solve_ms)
+                .with("iterations", rep.evaluations as u64)
+                .with("residual", rep.residual)
+                .with("direct_sources_per_block", near)
+                .with("multipoles_per_block", far),
+        );
+        // The direct sum: a full evaluation (once at the largest size, it takes seconds).
+        let big = n > 100_000;
+        if big && opts.quick {
+            continue;
+        }
+        let mut direct = DipoleSum::new(&pos, h, Method::Direct);
+        let mut dfield = vec![Vec3::ZERO; n];
+        let dreps = if big {
+            1
+        } else if opts.quick {
+            2
+        } else {
+            5
+        };
+        let (direct_ms, direct_cpu) = timed(dreps, || direct.field(&moments, &mut dfield));
+        out.push(
+            BenchRecord::new("magnetization/direct", n, direct_ms)
+                .with("rel_error", 0.0)
+                .with("cpu_ms", direct_cpu),
+        );
+    }
+    Ok(out)
+}

@@ -173,7 +173,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: Barnes–Hut octree (N log N) or direct (N², the reference)").constant(),
         ParamSpec::float("theta", "", 0.18, "Barnes–Hut opening angle, the accuracy parameter: relative RMS error of the particle field ≈ 0.1·θ³ (below 0.15·θ³)").positive().max(1.0).constant(),
         ParamSpec::int("leaf_size", "", 16, "most particles in an octree leaf").min(1.0).max(4096.0),
-        ParamSpec::float("tolerance", "", 1e-4, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops").positive().max(0.5).constant(),
+        ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is ~1e-3 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
     ]
 }

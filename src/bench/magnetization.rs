@@ -105,7 +105,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         let t = Instant::now();
         let mut s2 = DipoleSum::new(&pos, h, method);
         let mut m: Vec<Vec3> = h0.iter().map(|x| *x * 0.75).collect();
-        let mut hf = vec![Vec3::ZERO; n];
+        let mut hf: Vec<Vec3> = h0.iter().zip(&m).map(|(a, b)| *a - *b / 3.0).collect();
         let rep = solve(&mut s2, law, &h0, &mut m, &mut hf, &settings);
         let solve_ms = t.elapsed().as_secs_f64() * 1e3;
         let moments: Vec<Vec3> = m.iter().map(|x| *x * v as f32).collect();

@@ -25,6 +25,7 @@ pub use tree::{DipoleSum, Method};
 /// The node's state: the last magnetization, for the warm start.
 struct MagnetizationNode {
     warm: Vec<Vec3>,
+    warm_h: Vec<Vec3>,
 }
 
 /// Reads the magnetization law at time `t`.
@@ -119,7 +120,15 @@ impl Node for MagnetizationNode {
                 })
                 .collect();
         }
-        let mut hfield = vec![Vec3::ZERO; n];
+        // Last step's H seeds the Langevin susceptibility; else H0 − M/3.
+        let mut hfield = if self.warm_h.len() == n {
+            std::mem::take(&mut self.warm_h)
+        } else {
+            h0.iter()
+                .zip(&self.warm)
+                .map(|(a, m)| *a - *m / 3.0)
+                .collect()
+        };
         let rep = solve::solve(&mut sum, law, &h0, &mut self.warm, &mut hfield, &settings);
         if !rep.converged {
             tracing::warn!(
@@ -141,6 +150,7 @@ impl Node for MagnetizationNode {
         let max_h = hfield.iter().map(|v| v.length()).fold(0.0f32, f32::max);
         metrics.push("max_h", max_h as f64);
         let positions = particles.positions.clone();
+        self.warm_h = hfield.clone();
         ctx.emit(
             "h",
             VectorField {
@@ -191,7 +201,10 @@ pub fn register(r: &mut Registry) {
     .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, mean_m_{x,y,z} (A/m), max_h (A/m)"));
     info.params = param_specs();
     r.register_fn(info, |_p, _ctx| {
-        Ok(Box::new(MagnetizationNode { warm: Vec::new() }))
+        Ok(Box::new(MagnetizationNode {
+            warm: Vec::new(),
+            warm_h: Vec::new(),
+        }))
     });
 }
 

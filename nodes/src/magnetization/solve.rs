@@ -85,11 +85,11 @@ pub struct SolveSettings {
 /// What a solve did.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SolveReport {
-    /// Field evaluations (CG iterations, plus the final evaluation of H).
+    /// Field evaluations (initial residual plus CG iterations).
     pub evaluations: usize,
     /// Outer (nonlinear) steps.
     pub outer: usize,
-    /// Final relative residual ‖M/χ(H) − H‖ / ‖H0‖, with H recomputed from M.
+    /// Final relative residual ‖M/χ(H) − H‖ / ‖H0‖ of the nonlinear equations.
     pub residual: f64,
     /// Whether the tolerance was reached.
     pub converged: bool,
@@ -125,8 +125,10 @@ fn apply(
         .for_each(|(y, (x, d))| *y = *x * *d - *y);
 }
 
-/// Solves for M given H0 at every particle; `m` holds the warm start and
-/// receives the result, `h` receives the total field H (A/m).
+/// Solves for M given H0 at every particle. `m` holds the warm start and
+/// receives the result; `h` holds an estimate of the total field H (A/m),
+/// used for the first secant susceptibility (last step's H, or H0 − M/3),
+/// and receives H for the returned M.
 pub fn solve(
     sum: &mut DipoleSum,
     law: Law,
@@ -151,12 +153,9 @@ pub fn solve(
     let mut z = vec![Vec3::ZERO; n];
     let mut p = vec![Vec3::ZERO; n];
     let mut diag = vec![0f32; n];
-    // Field used for the secant susceptibility: start from H0 − M/3 (local estimate).
-    let mut hcur: Vec<Vec3> = h0
-        .iter()
-        .zip(m.iter())
-        .map(|(a, b)| *a - *b / 3.0)
-        .collect();
+    // Field used for the secant susceptibility; `exact` once it is H(M) for the current M.
+    let mut hcur: Vec<Vec3> = h.to_vec();
+    let mut exact = false;
     let max_outer = match law {
         Law::Linear { .. } => 1,
         Law::Langevin { .. } => 50,
@@ -168,12 +167,18 @@ pub fn solve(
             .for_each(|(d, hh)| {
                 *d = (1.0 / law.secant_chi(hh.as_dvec3().length()) + 1.0 / 3.0) as f32;
             });
-        // r = b − A x
-        apply(sum, v, &diag, m, &mut tmp, &mut ax);
-        rep.evaluations += 1;
-        r.par_iter_mut()
-            .zip(h0.par_iter().zip(ax.par_iter()))
-            .for_each(|(r, (b, a))| *r = *b - *a);
+        // r = b − A x; once H(M) is known, r = H(M) − M/χ needs no evaluation.
+        if exact {
+            r.par_iter_mut()
+                .zip(hcur.par_iter().zip(m.par_iter().zip(diag.par_iter())))
+                .for_each(|(r, (hh, (mm, d)))| *r = *hh - *mm * (*d - 1.0 / 3.0));
+        } else {
+            apply(sum, v, &diag, m, &mut tmp, &mut ax);
+            rep.evaluations += 1;
+            r.par_iter_mut()
+                .zip(h0.par_iter().zip(ax.par_iter()))
+                .for_each(|(r, (b, a))| *r = *b - *a);
+        }
         let precond = |z: &mut [Vec3], r: &[Vec3], diag: &[f32]| {
             z.par_iter_mut()
                 .zip(r.par_iter().zip(diag.par_iter()))
@@ -207,9 +212,12 @@ pub fn solve(
                 .for_each(|(p, z)| *p = *z + beta * *p);
             rnorm = psum(n, |i| r[i].length_squared() as f64).sqrt();
         }
-        // H = H0 − M/3 + V T M, evaluated afresh for the final M.
-        total_field(sum, v, h0, m, &mut tmp, h);
-        rep.evaluations += 1;
+        // H(M) = H0 − M/3 + V T M = r + (1/χ) M, with r = H0 − A M the CG
+        // residual (its recurrence matches the true residual to rounding), so
+        // no further evaluation is needed.
+        h.par_iter_mut()
+            .zip(r.par_iter().zip(m.par_iter().zip(diag.par_iter())))
+            .for_each(|(h, (r, (mm, d)))| *h = *r + *mm * (*d - 1.0 / 3.0));
         // Residual of the nonlinear equations: M/χ(H) − H, relative to H0.
         let res = psum(n, |i| {
             let chi = law.secant_chi(h[i].as_dvec3().length());
@@ -223,6 +231,7 @@ pub fn solve(
             break;
         }
         hcur.copy_from_slice(h);
+        exact = true;
     }
     rep
 }

@@ -158,3 +158,92 @@ nodes:
         f.values[i0].z
     );
 }
+
+/// Stand-in for the coupled SPH run (which lives with the `sph` node): a thin
+/// layer with a magnet below, moved by the Kelvin force alone (explicit Euler,
+/// no pressure) for a few steps, re-solving the magnetization each step.
+#[test]
+fn layer_above_a_magnet_moves_toward_it_in_a_short_run() {
+    use super::solve::{SolveSettings, solve};
+    use super::{DipoleSum, Method};
+    use crate::force::{ForceSettings, kelvin_force};
+    use crate::lattice::Shape;
+    use crate::magnets::field_of_dipoles;
+    use glam::DVec3;
+
+    let s = 0.001;
+    let mut pos = Shape::Box {
+        min: DVec3::new(-0.012, -0.012, 0.0),
+        max: DVec3::new(0.012, 0.012, 0.004),
+    }
+    .fill(s);
+    let n = pos.len();
+    let rho = 1200.0f32;
+    let magnet = ferroflow_engine::stream::FieldSource {
+        kind: ferroflow_engine::stream::SourceKind::Dipole,
+        label: "m".into(),
+        position: Vec3::new(0.0, 0.0, -0.03),
+        moment: Vec3::new(0.0, 0.0, 1.0),
+        field: Vec3::ZERO,
+        length: 0.0,
+        radius: 0.0,
+    };
+    let law = Law::Langevin {
+        chi0: 1.5,
+        ms: 30e3,
+    };
+    let settings = SolveSettings {
+        tolerance: 1e-3,
+        max_iterations: 100,
+        volume: s * s * s,
+    };
+    let mut vel = vec![Vec3::ZERO; n];
+    let mut m = vec![Vec3::ZERO; n];
+    let dt = 1e-3f32;
+    let start = mean(&pos);
+    for _ in 0..5 {
+        let h0 = field_of_dipoles(std::slice::from_ref(&magnet), &pos, 1e-3);
+        let mut sum = DipoleSum::new(
+            &pos,
+            1.5e-3,
+            Method::Tree {
+                theta: 0.18,
+                leaf_size: 16,
+            },
+        );
+        let mut h: Vec<Vec3> = h0.iter().zip(&m).map(|(a, b)| *a - *b / 3.0).collect();
+        let rep = solve(&mut sum, law, &h0, &mut m, &mut h, &settings);
+        assert!(rep.converged, "{rep:?}");
+        let f = kelvin_force(
+            &pos,
+            &vec![(s * s * s) as f32; n],
+            &h,
+            &m,
+            &ForceSettings {
+                radius: 2.0 * s,
+                correct: true,
+            },
+        );
+        for i in 0..n {
+            vel[i] += f[i] / rho * dt;
+            pos[i] += vel[i] * dt;
+        }
+    }
+    let moved = mean(&pos) - start;
+    // Toward the magnet: down, and not sideways (the set-up is symmetric).
+    assert!(moved.z < -1e-7, "centre of mass moved {moved}");
+    assert!(
+        moved.x.abs() < 0.05 * moved.z.abs() && moved.y.abs() < 0.05 * moved.z.abs(),
+        "{moved}"
+    );
+    // Particles right above the magnet move most.
+    let i0 = (0..n)
+        .min_by(|&a, &b| {
+            pos[a]
+                .truncate()
+                .length()
+                .total_cmp(&pos[b].truncate().length())
+        })
+        .unwrap();
+    assert!(vel[i0].z < 0.0);
+}

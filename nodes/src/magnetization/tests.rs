@@ -247,3 +247,18 @@ fn layer_above_a_magnet_moves_toward_it_in_a_short_run() {
         .unwrap();
     assert!(vel[i0].z < 0.0);
 }
+
+#[test]
+fn fields_of_several_sources_add() {
+    // Two coils of 4 and 6 kA/m act like one of 10 kA/m.
+    let one = run_graph(&sphere_graph("susceptibility: 1.0", 1e4), 1).unwrap();
+    let yaml = sphere_graph("susceptibility: 1.0", 4e3)
+        .replace("h0: [coils/h0]", "h0: [coils/h0, more/h0]")
+        + "  - {id: more, type: uniform_field, params: {field: [0, 0, 6000]}, inputs: {particles: ball/particles}}\n";
+    let two = run_graph(&yaml, 1).unwrap();
+    let (a, b) = (
+        mean(&field(&one, "mag/m").values),
+        mean(&field(&two, "mag/m").values),
+    );
+    assert!((a - b).length() < 1e-3 * a.length(), "{a} {b}");
+}

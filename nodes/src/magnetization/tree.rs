@@ -362,10 +362,9 @@ impl DipoleSum {
         }
         let mut sorted = std::mem::take(&mut self.scratch);
         let this = &*self;
-        sorted
-            .par_chunks_mut(BLOCK)
-            .enumerate()
-            .for_each(|(b, chunk)| {
+        sorted.par_chunks_mut(BLOCK).enumerate().for_each_init(
+            Vec::new,
+            |cells: &mut Vec<Multipole>, (b, chunk)| {
                 let lo = b * BLOCK;
                 let hi = lo + chunk.len();
                 let s = &this.src;
@@ -377,17 +376,19 @@ impl DipoleSum {
                         p2p(&t, &mut acc, s, a as usize, e as usize, this.h);
                     }
                     let far = &this.far[l.far.0 as usize..l.far.1 as usize];
-                    // Gather the block's multipoles contiguously for the inner loop.
-                    let cells: Vec<Multipole> =
-                        far.iter().map(|&c| this.multipoles[c as usize]).collect();
-                    m2p(&t, &mut acc, &cells);
+                    // Gather the block's multipoles contiguously for the inner loop
+                    // (into a buffer each worker reuses).
+                    cells.clear();
+                    cells.extend(far.iter().map(|&c| this.multipoles[c as usize]));
+                    m2p(&t, &mut acc, cells);
                 } else {
                     p2p(&t, &mut acc, s, 0, n, this.h);
                 }
                 for (j, o) in chunk.iter_mut().enumerate() {
                     *o = Vec3::new(acc.x[j], acc.y[j], acc.z[j]) * INV_4PI;
                 }
-            });
+            },
+        );
         for (k, &i) in self.order.iter().enumerate() {
             out[i as usize] = sorted[k];
         }

@@ -206,6 +206,15 @@ impl Node for MagneticForce {
         let m = vector_input(ctx, "m", n)?;
         let p = ctx.params();
         let rest = particles.particle_volume();
+        if !(rest > 0.0) {
+            return Err(NodeError::Input {
+                port: "particles".into(),
+                message: format!(
+                    "particle spacing {} m gives no particle volume",
+                    particles.spacing
+                ),
+            });
+        }
         let volumes: Vec<f32> = if particles.densities.len() == n && particles.mass > 0.0 {
             particles
                 .densities
@@ -221,15 +230,6 @@ impl Node for MagneticForce {
         } else {
             vec![rest; n]
         };
-        if !(rest > 0.0) {
-            return Err(NodeError::Input {
-                port: "particles".into(),
-                message: format!(
-                    "particle spacing {} m gives no particle volume",
-                    particles.spacing
-                ),
-            });
-        }
         let settings = ForceSettings {
             radius: p.f64("smoothing") * (rest as f64).cbrt(),
             correct: p.bool("gradient_correction"),

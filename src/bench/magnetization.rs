@@ -8,6 +8,9 @@
 //! `build_ms` for the tree and interaction lists, once per step; `solve_ms`
 //! and `iterations` of a whole solve from a cold start to relative residual
 //! 1e-4) and `magnetization/direct` (the O(N²) sum, `median_ms` per evaluation).
+//! `cpu_ms` is the process CPU time per evaluation (all threads): on a shared
+//! machine it is the figure to compare. For tuning, `FF_THETA`, `FF_LEAF` and
+//! `FF_SIDES` (e.g. `32,64`) override θ, the leaf size and the layer sizes.
 
 use anyhow::Result;
 use ferroflow_nodes::lattice::Shape;

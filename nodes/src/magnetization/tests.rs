@@ -262,3 +262,61 @@ fn fields_of_several_sources_add() {
     );
     assert!((a - b).length() < 1e-3 * a.length(), "{a} {b}");
 }
+
+#[test]
+fn solve_converges_on_a_disordered_compressed_layer_with_high_susceptibility() {
+    // SPH particles are not on a lattice: jitter a layer by up to ±0.35 spacing
+    // (some pairs come within 0.3 spacing) and solve with χ = 5.
+    use super::solve::{SolveSettings, solve};
+    use super::{DipoleSum, Method};
+    use crate::lattice::Shape;
+    use glam::DVec3;
+    let s = 0.001f32;
+    let mut seed = 12345u64;
+    let mut rnd = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+    };
+    let pos: Vec<Vec3> = Shape::Box {
+        min: DVec3::new(0.0, 0.0, 0.0),
+        max: DVec3::new(0.03, 0.03, 0.003),
+    }
+    .fill(s as f64)
+    .into_iter()
+    .map(|p| p + Vec3::new(rnd(), rnd(), rnd()) * 0.7 * s)
+    .collect();
+    let n = pos.len();
+    let h0 = vec![Vec3::new(0.0, 0.0, 1e4); n];
+    for method in [
+        Method::Direct,
+        Method::Tree {
+            theta: 0.18,
+            leaf_size: 16,
+        },
+    ] {
+        let mut sum = DipoleSum::new(&pos, 1.5 * s, method);
+        let mut m = vec![Vec3::ZERO; n];
+        let mut h = h0.clone();
+        let settings = SolveSettings {
+            tolerance: 1e-4,
+            max_iterations: 300,
+            volume: (s * s * s) as f64,
+        };
+        let rep = solve(
+            &mut sum,
+            Law::Linear { chi: 5.0 },
+            &h0,
+            &mut m,
+            &mut h,
+            &settings,
+        );
+        assert!(rep.converged, "{method:?}: {rep:?}");
+        // A thin layer magnetized across: demagnetizing factor ~1 in the middle,
+        // M ≈ χH0/(1 + χ) = 8.3 kA/m; less than 1 near the edges (more M).
+        let mz = mean(&m).z;
+        assert!(mz > 0.9 * 8333.0 && mz < 1.6 * 8333.0, "{mz}");
+        assert!(m.iter().all(|v| v.is_finite()));
+    }
+}

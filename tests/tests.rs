@@ -7,5 +7,7 @@ mod test_nodes;
 
 mod cli;
 mod magnetics;
+mod plugins;
+mod render;
 mod scheduler;
 mod validation;

@@ -6,6 +6,7 @@ pub mod force;
 pub mod lattice;
 pub mod magnetization;
 pub mod magnets;
+pub mod render;
 #[cfg(test)]
 mod testutil;
 
@@ -22,4 +23,5 @@ pub fn register_all(r: &mut Registry) {
     magnets::register(r);
     magnetization::register(r);
     force::register(r);
+    render::register(r);
 }

@@ -4,6 +4,8 @@
 //! `--json` prints an array of records: `case`, `particles`, `median_ms`,
 //! then the case's own figures (accuracy as plain fractions).
 
+mod render;
+
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -82,6 +84,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "magnetization",
             run: magnetization::run,
+        },
+        Case {
+            name: "render/spiked_plate_640x480",
+            run: render::spiked_plate_frame,
         },
     ]
 }

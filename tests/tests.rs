@@ -6,6 +6,7 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod magnetics;
 mod plugins;
 mod render;
 mod scheduler;

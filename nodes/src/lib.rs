@@ -2,9 +2,14 @@
 
 use ferroflow_engine::node::Registry;
 
+pub mod force;
 pub mod lattice;
+pub mod magnetization;
+pub mod magnets;
 pub mod render;
 pub mod spikes;
+#[cfg(test)]
+mod testutil;
 
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
@@ -16,6 +21,9 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    magnets::register(r);
+    magnetization::register(r);
+    force::register(r);
     render::register(r);
     spikes::register(r);
 }

@@ -14,6 +14,8 @@ use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 
+mod magnetization;
+
 /// Arguments of `ferroflow bench`.
 #[derive(Args)]
 pub struct BenchArgs {
@@ -79,6 +81,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "engine/lattice_step",
             run: engine_overhead,
+        },
+        Case {
+            name: "magnetization",
+            run: magnetization::run,
         },
         Case {
             name: "render/spiked_plate_640x480",

@@ -1,5 +1,20 @@
 //! `ferroflow`: the command line. It only wires the crates together.
 
+/// Like `println!`, but a closed pipe (`ferroflow nodes | head`) ends the
+/// program quietly instead of panicking.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($t)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("error: cannot write to standard output: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
+
 mod bench;
 mod logging;
 mod run;

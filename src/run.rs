@@ -206,7 +206,7 @@ pub fn validate(graphs: &[PathBuf], set: &[String], plugins: &[PathBuf]) -> Resu
         let result = load_graph(g, set, &registry)
             .and_then(|graph| graph.instantiate(&registry, None).map(|_| ()));
         match result {
-            Ok(()) => println!("{}: ok", g.display()),
+            Ok(()) => outln!("{}: ok", g.display()),
             Err(d) => {
                 ok = false;
                 eprintln!("{d}");
@@ -230,11 +230,11 @@ pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
     let registry = registry_with_plugins(plugins)?;
     let infos = registry.infos();
     if json {
-        println!("{}", serde_json::to_string_pretty(&infos)?);
+        outln!("{}", serde_json::to_string_pretty(&infos)?);
         return Ok(ExitCode::SUCCESS);
     }
     for info in infos {
-        println!("{}  ({})\n    {}", info.name, info.origin, info.doc);
+        outln!("{}  ({})\n    {}", info.name, info.origin, info.doc);
         for (what, ports) in [("input", &info.inputs), ("output", &info.outputs)] {
             for p in ports {
                 let req = if what == "input" && !p.required {
@@ -248,9 +248,11 @@ pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
                 } else {
                     format!(" [{}]", p.unit)
                 };
-                println!(
+                outln!(
                     "    {what:<6} {:<14} {}{req}{multi}{unit}: {}",
-                    p.name, p.ty, p.doc
+                    p.name,
+                    p.ty,
+                    p.doc
                 );
             }
         }
@@ -265,14 +267,14 @@ pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
                 (Some(d), _) => format!("default {}", serde_json::to_string(d).unwrap_or_default()),
                 (None, _) => "optional".to_string(),
             };
-            println!(
+            outln!(
                 "    param  {:<14} {}{unit}, {default}: {}",
                 p.name,
                 type_word(&p.ty),
                 p.doc
             );
         }
-        println!();
+        outln!();
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -294,6 +296,6 @@ fn type_word(t: &ferroflow_engine::params::ParamType) -> String {
 pub fn schema() -> Result<ExitCode> {
     let registry = registry();
     let s = ferroflow_engine::schema::graph_schema(&registry);
-    println!("{}", serde_json::to_string_pretty(&s)?);
+    outln!("{}", serde_json::to_string_pretty(&s)?);
     Ok(ExitCode::SUCCESS)
 }

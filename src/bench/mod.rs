@@ -171,15 +171,17 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         records.extend((c.run)(&opts).map_err(|e| e.context(format!("benchmark {}", c.name)))?);
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&records)?);
+        outln!("{}", serde_json::to_string_pretty(&records)?);
     } else {
-        println!(
+        outln!(
             "{:<34} {:>10} {:>12}  figures",
-            "case", "particles", "median ms"
+            "case",
+            "particles",
+            "median ms"
         );
         for r in &records {
             let extra: Vec<String> = r.extra.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            println!(
+            outln!(
                 "{:<34} {:>10} {:>12.3}  {}",
                 r.case,
                 r.particles,

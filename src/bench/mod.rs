@@ -6,6 +6,7 @@
 
 mod record;
 mod render;
+mod spikes;
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -13,6 +14,8 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
+
+mod magnetization;
 
 /// Arguments of `ferroflow bench`.
 #[derive(Args)]
@@ -85,8 +88,16 @@ fn cases() -> Vec<Case> {
             run: record::recording_cost,
         },
         Case {
+            name: "magnetization",
+            run: magnetization::run,
+        },
+        Case {
             name: "render/spiked_plate_640x480",
             run: render::spiked_plate_frame,
+        },
+        Case {
+            name: "spikes/frame_40960",
+            run: spikes::frame,
         },
     ]
 }
@@ -165,15 +176,17 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         records.extend((c.run)(&opts).map_err(|e| e.context(format!("benchmark {}", c.name)))?);
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&records)?);
+        outln!("{}", serde_json::to_string_pretty(&records)?);
     } else {
-        println!(
+        outln!(
             "{:<34} {:>10} {:>12}  figures",
-            "case", "particles", "median ms"
+            "case",
+            "particles",
+            "median ms"
         );
         for r in &records {
             let extra: Vec<String> = r.extra.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            println!(
+            outln!(
                 "{:<34} {:>10} {:>12.3}  {}",
                 r.case,
                 r.particles,

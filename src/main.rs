@@ -16,7 +16,10 @@ macro_rules! outln {
 }
 
 mod bench;
+mod inspect;
 mod logging;
+mod record;
+mod replay;
 mod run;
 
 use std::path::PathBuf;
@@ -61,6 +64,10 @@ enum Command {
     Schema,
     /// Run the fixed benchmark scenes and print their timings.
     Bench(bench::BenchArgs),
+    /// Describe a recording: graph, channels, schemas, counts, time range, sizes.
+    Inspect(inspect::InspectArgs),
+    /// Re-run chosen nodes of a recording on its recorded inputs.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -75,6 +82,8 @@ fn main() -> ExitCode {
         Command::Nodes { json, plugin } => run::nodes(json, &plugin),
         Command::Schema => run::schema(),
         Command::Bench(args) => bench::bench(args),
+        Command::Inspect(args) => inspect::inspect(args),
+        Command::Replay(args) => replay::replay(args),
     };
     match result {
         Ok(code) => code,

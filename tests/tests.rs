@@ -8,6 +8,7 @@ mod test_nodes;
 mod cli;
 mod magnetics;
 mod plugins;
+mod record;
 mod render;
 mod scheduler;
 mod spikes;

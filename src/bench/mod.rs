@@ -4,6 +4,7 @@
 //! `--json` prints an array of records: `case`, `particles`, `median_ms`,
 //! then the case's own figures (accuracy as plain fractions).
 
+mod record;
 mod render;
 mod spikes;
 
@@ -81,6 +82,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "engine/lattice_step",
             run: engine_overhead,
+        },
+        Case {
+            name: "record/particles_40960",
+            run: record::recording_cost,
         },
         Case {
             name: "magnetization",

@@ -1,7 +1,25 @@
 //! `ferroflow`: the command line. It only wires the crates together.
 
+/// Like `println!`, but a closed pipe (`ferroflow nodes | head`) ends the
+/// program quietly instead of panicking.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($t)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("error: cannot write to standard output: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
+
 mod bench;
+mod inspect;
 mod logging;
+mod record;
+mod replay;
 mod run;
 
 use std::path::PathBuf;
@@ -46,6 +64,10 @@ enum Command {
     Schema,
     /// Run the fixed benchmark scenes and print their timings.
     Bench(bench::BenchArgs),
+    /// Describe a recording: graph, channels, schemas, counts, time range, sizes.
+    Inspect(inspect::InspectArgs),
+    /// Re-run chosen nodes of a recording on its recorded inputs.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +82,8 @@ fn main() -> ExitCode {
         Command::Nodes { json, plugin } => run::nodes(json, &plugin),
         Command::Schema => run::schema(),
         Command::Bench(args) => bench::bench(args),
+        Command::Inspect(args) => inspect::inspect(args),
+        Command::Replay(args) => replay::replay(args),
     };
     match result {
         Ok(code) => code,

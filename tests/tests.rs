@@ -6,8 +6,11 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod magnetics;
 mod plugins;
+mod record;
 mod render;
 mod scheduler;
+mod spikes;
 mod surface;
 mod validation;

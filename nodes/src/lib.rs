@@ -3,9 +3,15 @@
 use ferroflow_engine::node::Registry;
 
 pub mod export;
+pub mod force;
 pub mod lattice;
+pub mod magnetization;
+pub mod magnets;
 pub mod render;
+pub mod spikes;
 pub mod surface;
+#[cfg(test)]
+mod testutil;
 
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
@@ -17,7 +23,11 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    magnets::register(r);
+    magnetization::register(r);
+    force::register(r);
     render::register(r);
+    spikes::register(r);
     surface::register(r);
     export::register(r);
 }

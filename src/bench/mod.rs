@@ -4,7 +4,9 @@
 //! `--json` prints an array of records: `case`, `particles`, `median_ms`,
 //! then the case's own figures (accuracy as plain fractions).
 
+mod record;
 mod render;
+mod spikes;
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -13,6 +15,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 
+mod magnetization;
 mod surface;
 
 /// Arguments of `ferroflow bench`.
@@ -82,8 +85,20 @@ fn cases() -> Vec<Case> {
             run: engine_overhead,
         },
         Case {
+            name: "record/particles_40960",
+            run: record::recording_cost,
+        },
+        Case {
+            name: "magnetization",
+            run: magnetization::run,
+        },
+        Case {
             name: "render/spiked_plate_640x480",
             run: render::spiked_plate_frame,
+        },
+        Case {
+            name: "spikes/frame_40960",
+            run: spikes::frame,
         },
         Case {
             name: "surface/",
@@ -166,15 +181,17 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         records.extend((c.run)(&opts).map_err(|e| e.context(format!("benchmark {}", c.name)))?);
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&records)?);
+        outln!("{}", serde_json::to_string_pretty(&records)?);
     } else {
-        println!(
+        outln!(
             "{:<34} {:>10} {:>12}  figures",
-            "case", "particles", "median ms"
+            "case",
+            "particles",
+            "median ms"
         );
         for r in &records {
             let extra: Vec<String> = r.extra.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            println!(
+            outln!(
                 "{:<34} {:>10} {:>12.3}  {}",
                 r.case,
                 r.particles,

@@ -12,4 +12,5 @@ mod record;
 mod render;
 mod scheduler;
 mod spikes;
+mod surface;
 mod validation;

@@ -2,12 +2,14 @@
 
 use ferroflow_engine::node::Registry;
 
+pub mod export;
 pub mod force;
 pub mod lattice;
 pub mod magnetization;
 pub mod magnets;
 pub mod render;
 pub mod spikes;
+pub mod surface;
 #[cfg(test)]
 mod testutil;
 
@@ -26,4 +28,6 @@ pub fn register_all(r: &mut Registry) {
     force::register(r);
     render::register(r);
     spikes::register(r);
+    surface::register(r);
+    export::register(r);
 }

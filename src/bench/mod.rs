@@ -16,6 +16,7 @@ use clap::Args;
 use serde::Serialize;
 
 mod magnetization;
+mod surface;
 
 /// Arguments of `ferroflow bench`.
 #[derive(Args)]
@@ -98,6 +99,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "spikes/frame_40960",
             run: spikes::frame,
+        },
+        Case {
+            name: "surface/",
+            run: surface::run,
         },
     ]
 }

@@ -3,6 +3,7 @@
 use ferroflow_engine::node::Registry;
 
 pub mod lattice;
+pub mod sph;
 
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
@@ -14,4 +15,5 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    sph::register(r);
 }

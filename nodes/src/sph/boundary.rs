@@ -1,0 +1,250 @@
+//! Containers and their walls: static boundary particles (Akinci et al. 2012)
+//! sampled as a continuation of the fluid lattice, in as many layers as the
+//! kernel support needs, so a fluid particle at a wall sees a full neighbourhood.
+
+use ferroflow_engine::prelude::*;
+use glam::{DVec3, Vec3};
+
+/// The vessel holding the fluid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Container {
+    /// Axis-aligned box from `min` to `max`, m; closed unless `open_top`.
+    Box {
+        min: DVec3,
+        max: DVec3,
+        open_top: bool,
+    },
+    /// Round dish: a floor disk at `center.z` of `radius`, and a wall of
+    /// `height` around it; open top.
+    Dish {
+        center: DVec3,
+        radius: f64,
+        height: f64,
+    },
+}
+
+impl Container {
+    /// The parameter declarations of the `container` structure.
+    pub fn param_specs() -> Vec<ParamSpec> {
+        vec![
+            ParamSpec::choice("kind", &["box", "dish"], "box", "box (closed unless open_top) or round dish (open top)").constant(),
+            ParamSpec::vec3("min", "m", [0.0, 0.0, 0.0], "box: lower corner").constant(),
+            ParamSpec::vec3("max", "m", [1.0, 1.0, 1.0], "box: upper corner").constant(),
+            ParamSpec::bool("open_top", false, "box: no lid (particles may leave through the top)"),
+            ParamSpec::vec3("center", "m", [0.0, 0.0, 0.0], "dish: centre of the floor").constant(),
+            ParamSpec::float("radius", "m", 0.05, "dish: inner radius").positive().constant(),
+            ParamSpec::float("height", "m", 0.02, "dish: wall height above the floor").positive().constant(),
+        ]
+    }
+
+    /// Reads the `container` structure; errors carry paths below `container`.
+    pub fn from_params(p: &ParamSet) -> Result<Container, NodeError> {
+        Ok(match p.str("kind") {
+            "box" => {
+                let (min, max) = (p.vec3("min"), p.vec3("max"));
+                if !max.cmpgt(min).all() {
+                    return Err(NodeError::param(
+                        "container.max",
+                        format!("container `max` {max} must exceed `min` {min} on every axis"),
+                    ));
+                }
+                Container::Box {
+                    min,
+                    max,
+                    open_top: p.bool("open_top"),
+                }
+            }
+            _ => Container::Dish {
+                center: p.vec3("center"),
+                radius: p.f64("radius"),
+                height: p.f64("height"),
+            },
+        })
+    }
+
+    /// Bounding box of the fluid space, m (the dish's open top ends at its rim).
+    pub fn bounds(&self) -> (DVec3, DVec3) {
+        match *self {
+            Container::Box { min, max, .. } => (min, max),
+            Container::Dish {
+                center,
+                radius,
+                height,
+            } => (
+                center - DVec3::new(radius, radius, 0.0),
+                center + DVec3::new(radius, radius, height),
+            ),
+        }
+    }
+
+    /// Whether `x` is inside the fluid space. An open top counts as inside
+    /// above the rim (a splash may rise), not beside the wall.
+    pub fn contains(&self, x: Vec3) -> bool {
+        let x = x.as_dvec3();
+        match *self {
+            Container::Box { min, max, open_top } => {
+                x.x >= min.x
+                    && x.y >= min.y
+                    && x.z >= min.z
+                    && x.x <= max.x
+                    && x.y <= max.y
+                    && (open_top || x.z <= max.z)
+            }
+            Container::Dish { center, radius, .. } => {
+                let d = x - center;
+                d.z >= 0.0 && d.x * d.x + d.y * d.y <= radius * radius
+            }
+        }
+    }
+
+    /// Moves `x` back inside (a safety net; the count of particles that
+    /// needed it is reported) and removes the outward velocity.
+    pub fn project(&self, x: &mut Vec3, v: &mut Vec3, margin: f32) {
+        match *self {
+            Container::Box { min, max, open_top } => {
+                let lo = min.as_vec3() + Vec3::splat(margin);
+                let mut hi = max.as_vec3() - Vec3::splat(margin);
+                if open_top {
+                    hi.z = f32::INFINITY;
+                }
+                for a in 0..3 {
+                    if x[a] < lo[a] {
+                        x[a] = lo[a];
+                        v[a] = v[a].max(0.0);
+                    }
+                    if x[a] > hi[a] {
+                        x[a] = hi[a];
+                        v[a] = v[a].min(0.0);
+                    }
+                }
+            }
+            Container::Dish { center, radius, .. } => {
+                let c = center.as_vec3();
+                if x.z < c.z + margin {
+                    x.z = c.z + margin;
+                    v.z = v.z.max(0.0);
+                }
+                let d = Vec3::new(x.x - c.x, x.y - c.y, 0.0);
+                let r = d.length();
+                let rmax = radius as f32 - margin;
+                if r > rmax {
+                    let n = d / r;
+                    *x -= n * (r - rmax);
+                    let vn = v.dot(n);
+                    if vn > 0.0 {
+                        *v -= n * vn;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Boundary particles for fluid spacing `s`, `layers` deep, m.
+    pub fn sample(&self, s: f64, layers: usize) -> Vec<Vec3> {
+        let mut out = Vec::new();
+        let l = layers as i64;
+        match *self {
+            Container::Box { min, max, open_top } => {
+                // Per-axis spacing that divides the box exactly, so the walls
+                // continue the fluid's cell-centred lattice.
+                let ext = max - min;
+                let n = (ext / s).round().max(DVec3::ONE);
+                let d = ext / n;
+                let (nx, ny, nz) = (n.x as i64, n.y as i64, n.z as i64);
+                let ztop = if open_top { nz } else { nz + l };
+                for k in -l..ztop {
+                    for j in -l..ny + l {
+                        for i in -l..nx + l {
+                            let inside =
+                                (0..nx).contains(&i) && (0..ny).contains(&j) && (0..nz).contains(&k);
+                            if inside {
+                                continue;
+                            }
+                            let p = min
+                                + DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * d;
+                            out.push(p.as_vec3());
+                        }
+                    }
+                }
+            }
+            Container::Dish {
+                center,
+                radius,
+                height,
+            } => {
+                // Floor: square-lattice disks below the floor plane, reaching
+                // under the wall.
+                let rmax = radius + layers as f64 * s;
+                let m = (rmax / s).ceil() as i64;
+                for k in 0..l {
+                    let z = center.z - (k as f64 + 0.5) * s;
+                    for j in -m..m {
+                        for i in -m..m {
+                            let x = (i as f64 + 0.5) * s;
+                            let y = (j as f64 + 0.5) * s;
+                            if x * x + y * y <= rmax * rmax {
+                                out.push(DVec3::new(center.x + x, center.y + y, z).as_vec3());
+                            }
+                        }
+                    }
+                }
+                // Wall: rings of circumferential spacing ≈ s.
+                let nz = (height / s).round().max(1.0) as i64;
+                let dz = height / nz as f64;
+                for k in 0..l {
+                    let r = radius + (k as f64 + 0.5) * s;
+                    let nring = ((2.0 * std::f64::consts::PI * r / s).round() as i64).max(8);
+                    for j in 0..nz {
+                        let z = center.z + (j as f64 + 0.5) * dz;
+                        // Stagger alternate rings so the wall has no straight seams.
+                        let off = if (j + k) % 2 == 0 { 0.0 } else { 0.5 };
+                        for i in 0..nring {
+                            let a = 2.0 * std::f64::consts::PI * (i as f64 + off) / nring as f64;
+                            out.push(
+                                DVec3::new(center.x + r * a.cos(), center.y + r * a.sin(), z)
+                                    .as_vec3(),
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_walls_surround_the_box_without_entering_it() {
+        let c = Container::Box {
+            min: DVec3::ZERO,
+            max: DVec3::new(1.0, 0.5, 0.5),
+            open_top: false,
+        };
+        let b = c.sample(0.1, 2);
+        // (10+4)(5+4)(5+4) − 10·5·5
+        assert_eq!(b.len(), 14 * 9 * 9 - 250);
+        assert!(b.iter().all(|p| !c.contains(*p)));
+    }
+
+    #[test]
+    fn dish_contains_and_projects() {
+        let c = Container::Dish {
+            center: DVec3::ZERO,
+            radius: 0.05,
+            height: 0.02,
+        };
+        assert!(c.contains(Vec3::new(0.0, 0.0, 0.01)));
+        assert!(!c.contains(Vec3::new(0.06, 0.0, 0.01)));
+        assert!(!c.contains(Vec3::new(0.0, 0.0, -0.001)));
+        let mut x = Vec3::new(0.07, 0.0, -0.01);
+        let mut v = Vec3::new(1.0, 0.0, -1.0);
+        c.project(&mut x, &mut v, 1e-4);
+        assert!(c.contains(x));
+        assert!(v.x <= 0.0 && v.z >= 0.0);
+        assert!(c.sample(0.005, 2).iter().all(|p| !c.contains(*p)));
+    }
+}

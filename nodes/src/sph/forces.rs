@@ -1,0 +1,100 @@
+//! Non-pressure accelerations: gravity, the external force density,
+//! viscosity and surface tension (paper Eq. 2's ν∇²u and F).
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::kernel::Cohesion;
+use super::neighbors::{Chunk, Local, split_mut};
+
+/// Coefficients of the non-pressure forces.
+#[derive(Clone, Copy, Debug)]
+pub struct ForceSettings {
+    /// Kinematic viscosity ν, m²/s.
+    pub viscosity: f32,
+    /// Akinci cohesion coefficient γ (from the surface tension σ, see
+    /// [`cohesion_coefficient`]), m⁴/(kg·s²).
+    pub gamma: f32,
+    /// Rest density ρ0, kg/m³.
+    pub rest_density: f32,
+    /// Fluid particle volume V, m³.
+    pub volume: f32,
+    /// Support radius h, m.
+    pub h: f32,
+    /// Body acceleration (gravity), m/s².
+    pub gravity: Vec3,
+}
+
+/// γ of Akinci et al. 2013 such that a flat interface of their cohesion
+/// pair force F = −γ m_i m_j C(r) x̂ carries the surface energy σ: for a
+/// pair force −u'(r) at number density n the surface energy is
+/// σ = (π n²/8) ∫ r⁴ u'(r) dr (Kirkwood & Buff 1949), with n m = ρ0 this gives
+/// γ = 8σ / (π ρ0² ∫ r⁴ C(r) dr).
+pub fn cohesion_coefficient(sigma: f64, rest_density: f64, kernel: &Cohesion) -> f64 {
+    8.0 * sigma / (std::f64::consts::PI * rest_density * rest_density * kernel.fourth_moment())
+}
+
+/// Surface normals n_i = h Σ_j V_j ∇W_ij (Akinci et al. 2013, Eq. 5).
+pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
+    let parts = split_mut(chunks, n);
+    chunks.par_iter().zip(parts).for_each(|(ch, out)| {
+        for i in ch.begin..ch.end {
+            let (_, g) = ch.of(i);
+            out[i - ch.begin] = g.iter().copied().sum::<Vec3>() * h;
+        }
+    });
+}
+
+/// Writes v* = v + dt a_nonpressure into `v_out`.
+///
+/// Viscosity: the SPH Laplacian of Monaghan 2005 (as in SPlisHSPlasH's
+/// "standard" model), a_i = 2(d+2) ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij.
+/// Surface tension (σ > 0): Akinci et al. 2013 cohesion (Eq. 1) plus
+/// curvature (Eq. 4), scaled by K_ij = 2ρ0/(ρ_i + ρ_j) (Eq. 6).
+/// `external` is an acceleration per particle (force density / ρ0) or empty.
+#[allow(clippy::too_many_arguments)]
+pub fn integrate_forces(
+    chunks: &[Chunk],
+    local: &[Local],
+    x: &[Vec3],
+    v: &[Vec3],
+    normals: &[Vec3],
+    external: &[Vec3],
+    cohesion: &Cohesion,
+    s: &ForceSettings,
+    dt: f32,
+    v_out: &mut [Vec3],
+) {
+    let eps = 0.01 * s.h * s.h;
+    let visc = 10.0 * s.viscosity;
+    let mass = s.rest_density * s.volume;
+    let tension = s.gamma > 0.0 && !normals.is_empty();
+    let parts = split_mut(chunks, v_out);
+    chunks.par_iter().zip(parts).for_each(|(ch, out)| {
+        for i in ch.begin..ch.end {
+            let (xi, vi) = (x[i], v[i]);
+            let (nb, g) = ch.of(i);
+            let mut a = s.gravity;
+            if let Some(e) = external.get(i) {
+                a += *e;
+            }
+            let mut av = Vec3::ZERO;
+            let mut at = Vec3::ZERO;
+            for (&j, &gij) in nb.iter().zip(g) {
+                let j = j as usize;
+                let d = xi - x[j];
+                let r2 = d.length_squared();
+                av += gij * ((vi - v[j]).dot(d) / (r2 + eps));
+                if tension {
+                    let r = r2.sqrt();
+                    let kij = 2.0 / (local[i].density + local[j].density);
+                    let coh = d * (mass * cohesion.c(r) / r.max(1e-12));
+                    let curv = (normals[i] - normals[j]) * s.rest_density;
+                    at -= (coh + curv) * kij;
+                }
+            }
+            a += av * visc + at * s.gamma;
+            out[i - ch.begin] = vi + a * dt;
+        }
+    });
+}

@@ -1,0 +1,292 @@
+//! `sph`: the fluid (paper §4.1). Incompressible DFSPH (Bender & Koschier
+//! 2015) or the paper's weakly compressible scheme, viscosity, Akinci
+//! surface tension, boundary-particle walls for a box or a round dish, and
+//! a z-order-sorted cell-list neighbour search, parallel and deterministic.
+//!
+//! Ports: optional input `particles` (initial fluid, read at step 0 when
+//! `fluid.shape: input`), optional input `force` (Kelvin force density,
+//! N/m³, index-aligned with the `particles` this node emitted the step
+//! before; applied as the acceleration f/ρ0), outputs `particles` and `metrics`.
+
+pub mod boundary;
+pub mod forces;
+pub mod kernel;
+pub mod neighbors;
+pub mod pressure;
+pub mod solver;
+#[cfg(test)]
+mod tests;
+
+use ferroflow_engine::prelude::*;
+use ferroflow_engine::spec::{Seg, YamlPath};
+use glam::Vec3;
+
+use crate::lattice::Shape;
+pub use boundary::Container;
+pub use solver::{Scheme, Solver, SolverSettings, StepInputs, StepStats};
+
+/// Material constants of a fluid preset, SI.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fluid {
+    /// Density, kg/m³.
+    pub density: f64,
+    /// Kinematic viscosity, m²/s.
+    pub viscosity: f64,
+    /// Surface tension against air, N/m.
+    pub surface_tension: f64,
+}
+
+/// Water at 20 °C: ρ = 998.2 kg/m³, dynamic viscosity 1.002 mPa·s
+/// (ν = 1.004e-6 m²/s), σ = 0.0728 N/m (CRC Handbook of Chemistry and
+/// Physics, "Properties of water"; IAPWS release on the surface tension of water).
+pub const WATER: Fluid = Fluid {
+    density: 998.2,
+    viscosity: 1.004e-6,
+    surface_tension: 0.0728,
+};
+
+/// Ferrotec EFH-1, an oil-based (light hydrocarbon carrier) commercial
+/// ferrofluid, typical values from the Ferrotec EFH series data sheet:
+/// density 1.21 g/mL, viscosity 6 mPa·s at 27 °C (ν = 6e-3 / 1210 =
+/// 4.96e-6 m²/s), surface tension 29 dyn/cm = 0.029 N/m. (The same sheet
+/// gives saturation magnetization 44 mT and initial susceptibility 2.64,
+/// which belong to the magnetization node.)
+pub const FERROFLUID_EFH1: Fluid = Fluid {
+    density: 1210.0,
+    viscosity: 6.0e-3 / 1210.0,
+    surface_tension: 0.029,
+};
+
+fn fluid_specs() -> Vec<ParamSpec> {
+    let mut specs = Shape::param_specs();
+    specs[0] = ParamSpec::choice(
+        "shape",
+        &["box", "sphere", "cylinder", "input"],
+        "box",
+        "initial fluid: a shape filled at `spacing`, or `input`: the `particles` input at step 0",
+    )
+    .constant();
+    specs
+}
+
+/// Declaration of the `sph` node type.
+pub fn info() -> NodeTypeInfo {
+    NodeTypeInfo::new(
+        "sph",
+        "Incompressible SPH fluid (DFSPH, or the paper's WCSPH) with viscosity, surface tension and boundary-particle walls (box or round dish).",
+    )
+    .input(PortSpec::optional("particles", StreamType::Particles, "initial fluid, read at step 0 when fluid.shape is `input`"))
+    .input(
+        PortSpec::optional("force", StreamType::VectorField, "external force density per particle (usually magnetic_force/force@prev), index-aligned with last step's output; applied as f/ρ0")
+            .unit("N/m³"),
+    )
+    .output(PortSpec::new("particles", StreamType::Particles, "fluid particles: positions, velocities, densities, pressures (stable order)"))
+    .output(PortSpec::new("metrics", StreamType::Metrics, "kinetic energy, density errors, substeps, iterations, max velocity, particles outside"))
+    .param(ParamSpec::choice("scheme", &["dfsph", "wcsph"], "dfsph", "pressure solver: incompressible DFSPH or weakly compressible SPH (Tait)").constant())
+    .param(ParamSpec::choice("preset", &["water", "ferrofluid"], "water", "material: water at 20 °C, or Ferrotec EFH-1 oil-based ferrofluid").constant())
+    .param(ParamSpec::float("density", "kg/m³", 998.2, "rest density (default: the preset's)").positive().constant().optional())
+    .param(ParamSpec::float("viscosity", "m²/s", 1.004e-6, "kinematic viscosity ν (default: the preset's)").min(0.0).optional())
+    .param(ParamSpec::float("surface_tension", "N/m", 0.0728, "surface tension σ, 0 disables (default: the preset's)").min(0.0).optional())
+    .param(ParamSpec::float("spacing", "m", 0.02, "particle spacing (rest diameter)").positive().constant())
+    .param(ParamSpec::float("support_radius", "m", 0.04, "kernel support radius h (default: 2 × spacing)").positive().constant().optional())
+    .param(ParamSpec::vec3("gravity", "m/s²", [0.0, 0.0, -9.81], "gravitational acceleration"))
+    .param(ParamSpec::float("density_tolerance", "", 0.001, "tolerated mean compression of the density solve (fraction of ρ0)").positive().max(0.1).constant())
+    .param(ParamSpec::float("divergence_tolerance", "", 0.001, "tolerated mean compression rate × dt of the divergence solve (fraction)").positive().max(0.1).constant())
+    .param(ParamSpec::bool("divergence_solve", true, "run DFSPH's divergence-free solve"))
+    .param(ParamSpec::int("min_iterations", "", 2, "fewest pressure iterations per solve").min(0.0).max(1000.0))
+    .param(ParamSpec::int("max_iterations", "", 100, "most pressure iterations per solve").min(1.0).max(10000.0))
+    .param(ParamSpec::float("cfl", "", 0.4, "Courant number: substep ≤ cfl · spacing / max speed (DFSPH) or / (sound speed + max speed) (WCSPH)").positive().max(2.0).constant())
+    .param(ParamSpec::int("max_substeps", "", 64, "most substeps per engine step").min(1.0).max(10000.0))
+    .param(ParamSpec::float("sound_speed", "m/s", 0.0, "WCSPH speed of sound; 0: 10 × √(2 |g| fluid height)").min(0.0).constant())
+    .param(ParamSpec::structure("fluid", fluid_specs(), "initial fluid: a shape filled on a cubic lattice at `spacing`, or the `particles` input"))
+    .param(ParamSpec::structure("container", Container::param_specs(), "the vessel: walls of boundary particles"))
+}
+
+/// Registers `sph`.
+pub fn register(r: &mut Registry) {
+    r.register_fn(info(), |p, _ctx| Ok(Box::new(SphNode::build(p)?)));
+}
+
+/// Prefixes a parameter error's path with `prefix`.
+fn under(prefix: &str, e: NodeError) -> NodeError {
+    match e {
+        NodeError::Param { path, message } => {
+            let mut segs = vec![Seg::Key(prefix.into())];
+            segs.extend(path.0);
+            NodeError::Param {
+                path: YamlPath(segs),
+                message,
+            }
+        }
+        e => e,
+    }
+}
+
+/// The `sph` node: builds its solver from a shape at build time, or from
+/// the `particles` input at step 0.
+pub struct SphNode {
+    settings: SolverSettings,
+    container: Container,
+    preset: Fluid,
+    solver: Option<Solver>,
+}
+
+impl SphNode {
+    /// Validates parameters and, for a shape, fills the fluid.
+    pub fn build(p: &ParamSet) -> Result<SphNode, NodeError> {
+        let preset = match p.str("preset") {
+            "ferrofluid" => FERROFLUID_EFH1,
+            _ => WATER,
+        };
+        let spacing = p.f64("spacing");
+        let support = p.get("support_radius").map(|_| p.f64("support_radius")).unwrap_or(2.0 * spacing);
+        if support < spacing || support > 5.0 * spacing {
+            return Err(NodeError::param(
+                "support_radius",
+                format!("support radius {support} m must lie between 1 and 5 spacings ({spacing} m)"),
+            ));
+        }
+        let rest_density = p.get("density").map(|_| p.f64("density")).unwrap_or(preset.density);
+        let (min_it, max_it) = (p.int("min_iterations"), p.int("max_iterations"));
+        if min_it > max_it {
+            return Err(NodeError::param("min_iterations", format!("min_iterations {min_it} exceeds max_iterations {max_it}")));
+        }
+        let container = Container::from_params(p.structure("container"))?;
+        let mut settings = SolverSettings {
+            scheme: if p.str("scheme") == "wcsph" { Scheme::Wcsph } else { Scheme::Dfsph },
+            rest_density,
+            spacing,
+            support,
+            density_tolerance: p.f64("density_tolerance"),
+            divergence_tolerance: p.f64("divergence_tolerance"),
+            divergence_solve: p.bool("divergence_solve"),
+            min_iterations: min_it as u32,
+            max_iterations: max_it as u32,
+            cfl: p.f64("cfl"),
+            max_substeps: p.int("max_substeps") as u32,
+            sound_speed: p.f64("sound_speed"),
+        };
+        let fluid = p.structure("fluid");
+        let mut node = SphNode {
+            settings,
+            container,
+            preset,
+            solver: None,
+        };
+        if fluid.str("shape") != "input" {
+            let shape = Shape::from_params(fluid).map_err(|e| under("fluid", e))?;
+            let (lo, hi) = container.bounds();
+            let est = ((hi - lo) / spacing).element_product();
+            if est > crate::lattice::MAX_PARTICLES {
+                return Err(NodeError::param("spacing", format!("spacing {spacing} m would make about {est:.2e} particles in the container (limit {:.0e})", crate::lattice::MAX_PARTICLES)));
+            }
+            let x = shape.fill(spacing);
+            if x.is_empty() {
+                return Err(NodeError::param("fluid", format!("the fluid shape holds no particle at spacing {spacing} m")));
+            }
+            if let Some(out) = x.iter().find(|q| !container.contains(**q)) {
+                return Err(NodeError::param("fluid", format!("the fluid shape reaches outside its container (particle at {out} m; container {container:?})")));
+            }
+            let height = fluid_height(&x) + 0.5 * spacing;
+            if settings.sound_speed == 0.0 {
+                settings.sound_speed = 10.0 * (2.0 * 9.81 * height).sqrt();
+                node.settings = settings;
+            }
+            let v = vec![Vec3::ZERO; x.len()];
+            node.solver = Some(Solver::new(settings, container, x, v).map_err(|m| NodeError::param("fluid", m))?);
+        }
+        Ok(node)
+    }
+
+    /// The solver, once it exists.
+    pub fn solver(&self) -> Option<&Solver> {
+        self.solver.as_ref()
+    }
+
+    fn start_from_input(&mut self, ctx: &ProcessContext<'_>) -> Result<(), NodeError> {
+        let input = |m: &str| NodeError::Input {
+            port: "particles".into(),
+            message: m.into(),
+        };
+        let p = ctx.particles("particles").ok_or_else(|| input("fluid.shape is `input` but no particles arrived at step 0"))?;
+        if p.is_empty() {
+            return Err(input("zero particles"));
+        }
+        if p.velocities.len() != p.len() {
+            return Err(input(&format!("{} velocities for {} positions", p.velocities.len(), p.len())));
+        }
+        if let Some(q) = p.positions.iter().find(|q| !self.container.contains(**q)) {
+            return Err(input(&format!("particle at {q} m lies outside the container")));
+        }
+        let mut settings = self.settings;
+        if settings.sound_speed == 0.0 {
+            settings.sound_speed = 10.0 * (2.0 * 9.81 * (fluid_height(&p.positions) + 0.5 * settings.spacing)).sqrt();
+        }
+        self.solver = Some(Solver::new(settings, self.container, p.positions.clone(), p.velocities.clone()).map_err(|m| input(&m))?);
+        Ok(())
+    }
+}
+
+fn fluid_height(x: &[Vec3]) -> f64 {
+    let (lo, hi) = x.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
+    (hi - lo).max(0.0) as f64
+}
+
+impl Node for SphNode {
+    fn process(&mut self, ctx: &mut ProcessContext<'_>) -> Result<(), NodeError> {
+        if self.solver.is_none() {
+            self.start_from_input(ctx)?;
+        }
+        let p = ctx.params();
+        let t = ctx.time;
+        let inputs = StepInputs {
+            gravity: p.vec3_at("gravity", t).as_vec3(),
+            viscosity: p.get("viscosity").map(|_| p.f64_at("viscosity", t)).unwrap_or(self.preset.viscosity),
+            surface_tension: p.get("surface_tension").map(|_| p.f64_at("surface_tension", t)).unwrap_or(self.preset.surface_tension),
+        };
+        let mut settings_changed = self.settings;
+        settings_changed.divergence_solve = p.bool("divergence_solve");
+        settings_changed.min_iterations = p.int("min_iterations") as u32;
+        settings_changed.max_iterations = p.int("max_iterations") as u32;
+        settings_changed.max_substeps = p.int("max_substeps") as u32;
+        let solver = self.solver.as_mut().expect("solver built above");
+        let n = solver.len();
+        // Force density (N/m³) to acceleration: a = f / ρ0 (the particle's rest volume carries it).
+        let mut accel = Vec::new();
+        if let Some(f) = ctx.vector_field("force") {
+            if f.values.len() != n {
+                return Err(NodeError::Input {
+                    port: "force".into(),
+                    message: format!("{} force values for {n} particles (the force must come from this node's previous output)", f.values.len()),
+                });
+            }
+            let inv = (1.0 / solver.settings.rest_density) as f32;
+            accel.extend(f.values.iter().map(|f| *f * inv));
+        }
+        solver.settings.divergence_solve = settings_changed.divergence_solve;
+        solver.settings.min_iterations = settings_changed.min_iterations.min(settings_changed.max_iterations);
+        solver.settings.max_iterations = settings_changed.max_iterations;
+        solver.settings.max_substeps = settings_changed.max_substeps;
+        let stats = solver.step(ctx.dt, &inputs, &accel);
+        let mut out = Particles {
+            spacing: solver.settings.spacing as f32,
+            mass: solver.mass() as f32,
+            ..Default::default()
+        };
+        solver.export(&mut out.positions, &mut out.velocities, &mut out.densities, &mut out.pressures);
+        let mut m = Metrics::default();
+        m.push("kinetic_energy", stats.kinetic_energy);
+        m.push("density_error_mean", stats.density_error);
+        m.push("density_error_max", stats.density_error_max);
+        m.push("solver_error", stats.solver_error);
+        m.push("substeps", stats.substeps as f64);
+        m.push("density_iterations", stats.density_iterations as f64);
+        m.push("divergence_iterations", stats.divergence_iterations as f64);
+        m.push("max_velocity", stats.max_velocity);
+        m.push("outside", stats.outside as f64);
+        m.push("particles", n as f64);
+        ctx.emit("particles", out);
+        ctx.emit("metrics", m);
+        Ok(())
+    }
+}

@@ -1,0 +1,385 @@
+//! Neighbour search: a dense cell grid (cell size = support radius) whose
+//! cells are numbered along a z-order (Morton) curve, a counting sort of the
+//! particles by that number each step (so particles close in space are close
+//! in memory, Ihmsen et al. 2011), and per-chunk neighbour lists holding the
+//! kernel gradient of each pair.
+//!
+//! Work is split into chunks of whole cells (contiguous particle ranges)
+//! chosen from the data alone, so every sum is taken in the same order
+//! whatever the number of threads: results are deterministic.
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use super::kernel::CubicSpline;
+
+/// Target number of particles per work chunk.
+const CHUNK: usize = 512;
+
+/// Spreads the low 21 bits of `v` to every third bit.
+fn spread3(v: u64) -> u64 {
+    let mut x = v & 0x1f_ffff;
+    x = (x | x << 32) & 0x1f00000000ffff;
+    x = (x | x << 16) & 0x1f0000ff0000ff;
+    x = (x | x << 8) & 0x100f00f00f00f00f;
+    x = (x | x << 4) & 0x10c30c30c30c30c3;
+    x = (x | x << 2) & 0x1249249249249249;
+    x
+}
+
+/// Morton code of cell coordinates.
+pub fn morton(x: u32, y: u32, z: u32) -> u64 {
+    spread3(x as u64) | spread3(y as u64) << 1 | spread3(z as u64) << 2
+}
+
+/// A dense grid over a fixed region, cells ranked along the z-order curve.
+pub struct Grid {
+    lo: Vec3,
+    inv_cell: f32,
+    dims: [u32; 3],
+    /// Linear cell index (x fastest) → z-order rank.
+    rank_of: Vec<u32>,
+    /// Rank → cell coordinates.
+    coords: Vec<[u32; 3]>,
+}
+
+impl Grid {
+    /// Cells of size `cell` covering `lo..hi`. Positions outside are
+    /// clamped into the border cells, which keeps the search exact.
+    pub fn new(lo: DVec3, hi: DVec3, cell: f64) -> Grid {
+        let n = ((hi - lo) / cell).ceil().max(DVec3::ONE);
+        let dims = [n.x as u32, n.y as u32, n.z as u32];
+        let count = dims.iter().map(|&d| d as usize).product::<usize>();
+        let mut cells: Vec<(u64, u32)> = Vec::with_capacity(count);
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let lin = x + dims[0] * (y + dims[1] * z);
+                    cells.push((morton(x, y, z), lin));
+                }
+            }
+        }
+        cells.sort_unstable();
+        let mut rank_of = vec![0; count];
+        let mut coords = vec![[0; 3]; count];
+        for (r, &(_, lin)) in cells.iter().enumerate() {
+            rank_of[lin as usize] = r as u32;
+            let x = lin % dims[0];
+            let y = (lin / dims[0]) % dims[1];
+            let z = lin / (dims[0] * dims[1]);
+            coords[r] = [x, y, z];
+        }
+        Grid {
+            lo: lo.as_vec3(),
+            inv_cell: (1.0 / cell) as f32,
+            dims,
+            rank_of,
+            coords,
+        }
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.rank_of.len()
+    }
+
+    fn coord(&self, x: Vec3) -> [u32; 3] {
+        let c = (x - self.lo) * self.inv_cell;
+        let f = |v: f32, d: u32| (v.max(0.0) as u32).min(d - 1);
+        [f(c.x, self.dims[0]), f(c.y, self.dims[1]), f(c.z, self.dims[2])]
+    }
+
+    /// The z-order rank of the cell holding `x`.
+    pub fn rank(&self, x: Vec3) -> u32 {
+        let [a, b, c] = self.coord(x);
+        self.rank_of[(a + self.dims[0] * (b + self.dims[1] * c)) as usize]
+    }
+
+    /// Ranks of the (up to 27) cells around the cell of rank `r`, in a fixed order.
+    pub fn around(&self, r: u32, out: &mut Vec<u32>) {
+        out.clear();
+        let [x, y, z] = self.coords[r as usize];
+        for dz in -1i64..=1 {
+            let zz = z as i64 + dz;
+            if zz < 0 || zz >= self.dims[2] as i64 {
+                continue;
+            }
+            for dy in -1i64..=1 {
+                let yy = y as i64 + dy;
+                if yy < 0 || yy >= self.dims[1] as i64 {
+                    continue;
+                }
+                for dx in -1i64..=1 {
+                    let xx = x as i64 + dx;
+                    if xx < 0 || xx >= self.dims[0] as i64 {
+                        continue;
+                    }
+                    let lin = xx as usize
+                        + self.dims[0] as usize * (yy as usize + self.dims[1] as usize * zz as usize);
+                    out.push(self.rank_of[lin]);
+                }
+            }
+        }
+    }
+}
+
+/// Particles counted into cells: `start[r]..start[r + 1]` are the sorted
+/// indices of the particles in the cell of rank `r`.
+#[derive(Default)]
+pub struct CellIndex {
+    /// Per-cell start offsets (length cells + 1).
+    pub start: Vec<u32>,
+}
+
+/// Sorts positions into cell order: fills `keys` and `cells`, and returns
+/// in `perm` the old index of each new slot (a stable counting sort, O(n)).
+pub fn sort_by_cell(grid: &Grid, x: &[Vec3], keys: &mut Vec<u32>, cells: &mut CellIndex, perm: &mut Vec<u32>) {
+    keys.clear();
+    keys.par_extend(x.par_iter().map(|p| grid.rank(*p)));
+    let nc = grid.cells();
+    cells.start.clear();
+    cells.start.resize(nc + 1, 0);
+    for &k in keys.iter() {
+        cells.start[k as usize + 1] += 1;
+    }
+    for c in 0..nc {
+        cells.start[c + 1] += cells.start[c];
+    }
+    let mut cursor: Vec<u32> = cells.start[..nc].to_vec();
+    perm.clear();
+    perm.resize(x.len(), 0);
+    for (i, &k) in keys.iter().enumerate() {
+        let c = &mut cursor[k as usize];
+        perm[*c as usize] = i as u32;
+        *c += 1;
+    }
+}
+
+/// One chunk of the neighbour lists: the particles `begin..end` (sorted
+/// order), all in cells `cell_begin..cell_end`.
+#[derive(Default)]
+pub struct Chunk {
+    pub begin: usize,
+    pub end: usize,
+    cell_begin: u32,
+    cell_end: u32,
+    /// `offsets[i - begin]..offsets[i - begin + 1]` index `nbr` and `grad` for particle i.
+    pub offsets: Vec<u32>,
+    /// Fluid neighbour indices (sorted order), self excluded.
+    pub nbr: Vec<u32>,
+    /// V_j ∇W(x_i − x_j) for each neighbour, 1/m.
+    pub grad: Vec<Vec3>,
+}
+
+impl Chunk {
+    /// Neighbours and gradients of particle `i` (which must be in this chunk).
+    #[inline(always)]
+    pub fn of(&self, i: usize) -> (&[u32], &[Vec3]) {
+        let a = self.offsets[i - self.begin] as usize;
+        let b = self.offsets[i - self.begin + 1] as usize;
+        (&self.nbr[a..b], &self.grad[a..b])
+    }
+}
+
+/// What the neighbour pass computes for each particle besides its list.
+#[derive(Clone, Copy, Default)]
+pub struct Local {
+    /// ρ_i / ρ0 = Σ_j V_j W_ij (fluid, self included) + Σ_b ψ_b W_ib.
+    pub density: f32,
+    /// Σ_b ψ_b ∇W_ib (boundary part of the density gradient), 1/m.
+    pub grad_b: Vec3,
+    /// DFSPH factor α_i = 1 / (|Σ_j V_j ∇W_ij|² + Σ_j |V_j ∇W_ij|²), m².
+    pub alpha: f32,
+    /// Number of fluid neighbours.
+    pub count: u32,
+}
+
+/// Static boundary particles, sorted into the same grid once.
+pub struct BoundarySet {
+    pub x: Vec<Vec3>,
+    pub cells: CellIndex,
+    /// Volume ψ_b of each boundary particle, m³.
+    pub volume: f32,
+}
+
+impl BoundarySet {
+    pub fn new(grid: &Grid, x: Vec<Vec3>, volume: f32) -> Self {
+        let mut keys = Vec::new();
+        let mut cells = CellIndex::default();
+        let mut perm = Vec::new();
+        sort_by_cell(grid, &x, &mut keys, &mut cells, &mut perm);
+        let x = perm.iter().map(|&p| x[p as usize]).collect();
+        BoundarySet { x, cells, volume }
+    }
+}
+
+/// Splits cells into chunks of about `CHUNK` particles (data-determined).
+pub fn make_chunks(cells: &CellIndex, chunks: &mut Vec<Chunk>) {
+    let nc = cells.start.len() - 1;
+    let n = cells.start[nc] as usize;
+    let mut k = 0;
+    let mut c = 0u32;
+    while (c as usize) < nc && (cells.start[c as usize] as usize) < n {
+        let begin = cells.start[c as usize] as usize;
+        let mut e = c;
+        while (e as usize) < nc && (cells.start[e as usize] as usize) < begin + CHUNK {
+            e += 1;
+        }
+        if k == chunks.len() {
+            chunks.push(Chunk::default());
+        }
+        let ch = &mut chunks[k];
+        ch.begin = begin;
+        ch.end = cells.start[e as usize] as usize;
+        ch.cell_begin = c;
+        ch.cell_end = e;
+        k += 1;
+        c = e;
+    }
+    chunks.truncate(k);
+}
+
+/// Splits `data` into the chunks' particle ranges.
+pub fn split_mut<'a, T>(chunks: &[Chunk], mut data: &'a mut [T]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(chunks.len());
+    let mut at = 0;
+    for ch in chunks {
+        let (a, b) = data.split_at_mut(ch.end - at);
+        out.push(a);
+        data = b;
+        at = ch.end;
+    }
+    out
+}
+
+/// Builds every chunk's neighbour list and each particle's density, boundary
+/// gradient and DFSPH factor (one pass over the particle pairs).
+pub fn build_lists(
+    grid: &Grid,
+    cells: &CellIndex,
+    x: &[Vec3],
+    boundary: &BoundarySet,
+    kernel: &CubicSpline,
+    volume: f32,
+    chunks: &mut [Chunk],
+    local: &mut [Local],
+) {
+    let h2 = kernel.h() * kernel.h();
+    let parts = split_mut(chunks, local);
+    let cb = &boundary.cells;
+    chunks.par_iter_mut().zip(parts).for_each(|(ch, out)| {
+        ch.offsets.clear();
+        ch.nbr.clear();
+        ch.grad.clear();
+        ch.offsets.push(0);
+        let mut around = Vec::with_capacity(27);
+        let mut cand: Vec<Vec3> = Vec::with_capacity(256);
+        let mut cand_idx: Vec<u32> = Vec::with_capacity(256);
+        let mut bcand: Vec<Vec3> = Vec::with_capacity(256);
+        for c in ch.cell_begin..ch.cell_end {
+            let (p0, p1) = (cells.start[c as usize] as usize, cells.start[c as usize + 1] as usize);
+            if p0 == p1 {
+                continue;
+            }
+            grid.around(c, &mut around);
+            cand.clear();
+            cand_idx.clear();
+            bcand.clear();
+            for &r in &around {
+                let (a, b) = (cells.start[r as usize] as usize, cells.start[r as usize + 1] as usize);
+                cand.extend_from_slice(&x[a..b]);
+                cand_idx.extend(a as u32..b as u32);
+                let (a, b) = (cb.start[r as usize] as usize, cb.start[r as usize + 1] as usize);
+                bcand.extend_from_slice(&boundary.x[a..b]);
+            }
+            for i in p0..p1 {
+                let xi = x[i];
+                let mut rho = kernel.w0() * volume;
+                let mut gsum = Vec3::ZERO;
+                let mut sq = 0.0f32;
+                for (k, &xj) in cand.iter().enumerate() {
+                    let d = xi - xj;
+                    let r2 = d.length_squared();
+                    let j = cand_idx[k];
+                    if r2 < h2 && j as usize != i {
+                        let r = r2.sqrt();
+                        rho += volume * kernel.w(r);
+                        let g = d * (volume * kernel.grad_over_r(r));
+                        gsum += g;
+                        sq += g.length_squared();
+                        ch.nbr.push(j);
+                        ch.grad.push(g);
+                    }
+                }
+                let count = ch.nbr.len() as u32 - ch.offsets.last().copied().unwrap_or(0);
+                ch.offsets.push(ch.nbr.len() as u32);
+                let mut gb = Vec3::ZERO;
+                for &xb in &bcand {
+                    let d = xi - xb;
+                    let r2 = d.length_squared();
+                    if r2 < h2 {
+                        let r = r2.sqrt();
+                        rho += boundary.volume * kernel.w(r);
+                        gb += d * (boundary.volume * kernel.grad_over_r(r));
+                    }
+                }
+                gsum += gb;
+                let denom = gsum.length_squared() + sq;
+                out[i - ch.begin] = Local {
+                    density: rho,
+                    grad_b: gb,
+                    alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
+                    count,
+                };
+            }
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn morton_interleaves_bits() {
+        assert_eq!(morton(1, 0, 0), 1);
+        assert_eq!(morton(0, 1, 0), 2);
+        assert_eq!(morton(0, 0, 1), 4);
+        assert_eq!(morton(3, 3, 3), 63);
+    }
+
+    #[test]
+    fn lists_match_brute_force() {
+        // Pseudo-random points (a fixed LCG) in a unit box.
+        let mut s = 12345u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let x: Vec<Vec3> = (0..3000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();
+        let h = 0.08;
+        let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
+        let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
+        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
+        let xs: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
+        let mut chunks = Vec::new();
+        make_chunks(&cells, &mut chunks);
+        assert_eq!(chunks.last().unwrap().end, xs.len());
+        let boundary = BoundarySet::new(&grid, vec![], 0.0);
+        let mut local = vec![Local::default(); xs.len()];
+        let k = CubicSpline::new(h);
+        build_lists(&grid, &cells, &xs, &boundary, &k, 1.0, &mut chunks, &mut local);
+        for ch in &chunks {
+            for i in ch.begin..ch.end {
+                let (nb, _) = ch.of(i);
+                let mut got: Vec<u32> = nb.to_vec();
+                got.sort();
+                let want: Vec<u32> = (0..xs.len() as u32)
+                    .filter(|&j| j as usize != i && (xs[i] - xs[j as usize]).length_squared() < h * h)
+                    .collect();
+                assert_eq!(got, want, "particle {i}");
+                assert_eq!(local[i].count as usize, want.len());
+            }
+        }
+    }
+}

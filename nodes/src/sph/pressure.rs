@@ -1,0 +1,208 @@
+//! Pressure: the two DFSPH solvers (Bender & Koschier 2015, 2017) and the
+//! weakly compressible equation of state (the paper's scheme, Tait/Becker &
+//! Teschner 2007).
+//!
+//! Pressures are carried as stiffness k_i = p_i ρ0 / ρ_i² (m²/s²), so the
+//! symmetric pressure acceleration reads
+//! a_i = −Σ_j V_j (k_i + k_j) ∇W_ij − k_i Σ_b ψ_b ∇W_ib
+//! (boundary particles mirror the fluid pressure, Akinci et al. 2012).
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::neighbors::{Chunk, Local, split_mut};
+
+/// Particles with fewer fluid neighbours are free-surface strays: they get
+/// no pressure (their density estimate is meaningless).
+const MIN_NEIGHBOURS: u32 = 4;
+
+/// Outcome of one iterative solve.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SolveStats {
+    pub iterations: u32,
+    /// Mean residual (fraction of rest density) when it stopped.
+    pub error: f64,
+}
+
+/// Applies the pressure acceleration of stiffness `k` over `dt`:
+/// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + k_i Σ_b ψ_b ∇W_ib).
+pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec3], dt: f32) {
+    let parts = split_mut(chunks, v);
+    chunks.par_iter().zip(parts).for_each(|(ch, out)| {
+        for i in ch.begin..ch.end {
+            let ki = k[i];
+            let (nb, g) = ch.of(i);
+            let mut a = local[i].grad_b * ki;
+            for (&j, &gij) in nb.iter().zip(g) {
+                a += gij * (ki + k[j as usize]);
+            }
+            out[i - ch.begin] -= a * dt;
+        }
+    });
+}
+
+/// Rate of change of ρ_i/ρ0 from the velocities (static walls):
+/// Σ_j V_j (v_i − v_j)·∇W_ij + v_i·Σ_b ψ_b ∇W_ib, 1/s. Writes it per
+/// particle through `f(i, rate, out)` and returns the chunk sums of what `f` reports.
+fn density_rate_pass(
+    chunks: &[Chunk],
+    local: &[Local],
+    v: &[Vec3],
+    out: &mut [f32],
+    f: impl Fn(usize, f32) -> (f32, f64) + Sync,
+) -> f64 {
+    let parts = split_mut(chunks, out);
+    let sums: Vec<f64> = chunks
+        .par_iter()
+        .zip(parts)
+        .map(|(ch, out)| {
+            let mut s = 0.0;
+            for i in ch.begin..ch.end {
+                let vi = v[i];
+                let (nb, g) = ch.of(i);
+                let mut d = vi.dot(local[i].grad_b);
+                for (&j, &gij) in nb.iter().zip(g) {
+                    d += (vi - v[j as usize]).dot(gij);
+                }
+                let (o, e) = f(i, d);
+                out[i - ch.begin] = o;
+                s += e;
+            }
+            s
+        })
+        .collect();
+    // Chunk sums added in chunk order: independent of thread scheduling.
+    sums.iter().sum()
+}
+
+/// Scratch of the DFSPH solves.
+#[derive(Default)]
+pub struct Dfsph {
+    /// Stiffness increment of the current iteration, m²/s².
+    dk: Vec<f32>,
+}
+
+/// Settings of one solve.
+#[derive(Clone, Copy)]
+pub struct SolveSettings {
+    pub tolerance: f64,
+    pub min_iterations: u32,
+    pub max_iterations: u32,
+    /// Fraction of last step's stiffness applied up front (warm start).
+    pub warm_start: f32,
+}
+
+impl Dfsph {
+    /// Divergence-free solve (Bender & Koschier 2017, Alg. 2): drives
+    /// Dρ/Dt to zero where the fluid is compressing. `kv` holds the summed
+    /// stiffness (warm start in, this step's total out).
+    pub fn divergence(
+        &mut self,
+        chunks: &[Chunk],
+        local: &[Local],
+        v: &mut [Vec3],
+        kv: &mut [f32],
+        dt: f32,
+        s: SolveSettings,
+    ) -> SolveStats {
+        let n = v.len();
+        self.dk.resize(n, 0.0);
+        // Warm start from last step's stiffness.
+        for k in kv.iter_mut() {
+            *k *= s.warm_start;
+        }
+        if s.warm_start > 0.0 {
+            apply_pressure(chunks, local, kv, v, dt);
+        }
+        let mut it = 0;
+        let mut err;
+        loop {
+            let inv_dt = 1.0 / dt;
+            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
+                let l = &local[i];
+                if l.count < MIN_NEIGHBOURS || d <= 0.0 {
+                    return (0.0, 0.0);
+                }
+                // Eq. (κ^v_i = (1/dt) Dρ_i/Dt α_i) in density-ratio form.
+                (d * inv_dt * l.alpha, d as f64)
+            }) / n as f64
+                * dt as f64;
+            if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
+                break;
+            }
+            apply_pressure(chunks, local, &self.dk, v, dt);
+            for (k, d) in kv.iter_mut().zip(&self.dk) {
+                *k += d;
+            }
+            it += 1;
+        }
+        SolveStats {
+            iterations: it,
+            error: err,
+        }
+    }
+
+    /// Constant-density solve (Bender & Koschier 2017, Alg. 3): predicts
+    /// ρ*_i = ρ_i + dt Dρ_i/Dt, and corrects velocities until the mean
+    /// compression is below tolerance. `kd` as `kv` above.
+    #[allow(clippy::too_many_arguments)]
+    pub fn density(
+        &mut self,
+        chunks: &[Chunk],
+        local: &[Local],
+        v: &mut [Vec3],
+        kd: &mut [f32],
+        dt: f32,
+        s: SolveSettings,
+    ) -> SolveStats {
+        let n = v.len();
+        self.dk.resize(n, 0.0);
+        for k in kd.iter_mut() {
+            *k *= s.warm_start;
+        }
+        if s.warm_start > 0.0 {
+            apply_pressure(chunks, local, kd, v, dt);
+        }
+        let inv_dt2 = 1.0 / (dt * dt);
+        let mut it = 0;
+        let mut err;
+        loop {
+            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
+                let l = &local[i];
+                // Predicted density, clamped at rest density: a free surface
+                // expands freely (no tensile pressure).
+                let e = (l.density + dt * d - 1.0).max(0.0);
+                if l.count < MIN_NEIGHBOURS {
+                    return (0.0, 0.0);
+                }
+                (e * inv_dt2 * l.alpha, e as f64)
+            }) / n as f64;
+            if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
+                break;
+            }
+            apply_pressure(chunks, local, &self.dk, v, dt);
+            for (k, d) in kd.iter_mut().zip(&self.dk) {
+                *k += d;
+            }
+            it += 1;
+        }
+        SolveStats {
+            iterations: it,
+            error: err,
+        }
+    }
+}
+
+/// Weakly compressible pressure (Tait equation, Becker & Teschner 2007):
+/// p = B((ρ/ρ0)^7 − 1), B = ρ0 c²/7, clamped at 0; stored as k = p ρ0/ρ².
+pub fn wcsph_stiffness(local: &[Local], sound_speed: f32, k: &mut [f32]) {
+    let b = sound_speed * sound_speed / 7.0; // B / ρ0
+    k.par_iter_mut().zip(local).for_each(|(k, l)| {
+        let r = l.density;
+        *k = if l.count < MIN_NEIGHBOURS || r <= 1.0 {
+            0.0
+        } else {
+            b * (r.powi(7) - 1.0) / (r * r)
+        };
+    });
+}

@@ -1,0 +1,381 @@
+//! The SPH solver state and its time step (paper §4.1, Eq. 1–2), independent
+//! of the engine: particles kept sorted along the z-order curve, with the
+//! permutation back to the stable external order.
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use super::boundary::Container;
+use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
+use super::kernel::{Cohesion, CubicSpline};
+use super::neighbors::{BoundarySet, CellIndex, Chunk, Grid, Local, build_lists, make_chunks, sort_by_cell};
+use super::pressure::{Dfsph, SolveSettings, apply_pressure, wcsph_stiffness};
+
+/// Pressure scheme.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Scheme {
+    /// Divergence-free SPH (Bender & Koschier 2015): incompressible.
+    Dfsph,
+    /// Weakly compressible SPH with the Tait equation (the paper's scheme).
+    Wcsph,
+}
+
+/// Constant settings of a solver.
+#[derive(Clone, Copy, Debug)]
+pub struct SolverSettings {
+    pub scheme: Scheme,
+    /// Rest density ρ0, kg/m³.
+    pub rest_density: f64,
+    /// Particle spacing, m.
+    pub spacing: f64,
+    /// Kernel support radius h, m.
+    pub support: f64,
+    /// Tolerated mean compression of the density solve (fraction).
+    pub density_tolerance: f64,
+    /// Tolerated mean compression rate × dt of the divergence solve (fraction).
+    pub divergence_tolerance: f64,
+    /// Run the divergence-free solve (DFSPH only).
+    pub divergence_solve: bool,
+    pub min_iterations: u32,
+    pub max_iterations: u32,
+    /// Courant number: substep dt ≤ cfl · spacing / v_max.
+    pub cfl: f64,
+    pub max_substeps: u32,
+    /// Speed of sound for WCSPH, m/s.
+    pub sound_speed: f64,
+}
+
+/// Forces that may change every step.
+#[derive(Clone, Copy, Debug)]
+pub struct StepInputs {
+    pub gravity: Vec3,
+    /// Kinematic viscosity, m²/s.
+    pub viscosity: f64,
+    /// Surface tension, N/m.
+    pub surface_tension: f64,
+}
+
+/// What one engine step did.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepStats {
+    pub substeps: u32,
+    pub density_iterations: u32,
+    pub divergence_iterations: u32,
+    /// Mean of max(ρ/ρ0 − 1, 0) over the particles (last substep).
+    pub density_error: f64,
+    /// Largest ρ/ρ0 − 1 (last substep).
+    pub density_error_max: f64,
+    /// Residual the density solve stopped at (last substep).
+    pub solver_error: f64,
+    /// Particles found outside the container after integration (then put back).
+    pub outside: usize,
+    pub max_velocity: f64,
+    /// Kinetic energy, J.
+    pub kinetic_energy: f64,
+}
+
+/// Volume per particle that makes the interior of a cubic lattice of
+/// spacing `s` sit exactly at rest density with this kernel, m³.
+pub fn lattice_volume(s: f64, kernel: &CubicSpline) -> f64 {
+    let m = (kernel.h() as f64 / s).ceil() as i64 + 1;
+    let mut sum = 0.0;
+    for k in -m..=m {
+        for j in -m..=m {
+            for i in -m..=m {
+                let r = (DVec3::new(i as f64, j as f64, k as f64) * s).length();
+                sum += kernel.w(r as f32) as f64;
+            }
+        }
+    }
+    1.0 / sum
+}
+
+/// The SPH solver.
+pub struct Solver {
+    pub settings: SolverSettings,
+    pub container: Container,
+    kernel: CubicSpline,
+    cohesion: Cohesion,
+    /// Fluid particle volume V, m³ (mass = ρ0 V).
+    pub volume: f64,
+    grid: Grid,
+    boundary: BoundarySet,
+    // State in sorted order.
+    x: Vec<Vec3>,
+    v: Vec<Vec3>,
+    /// External index of each sorted particle.
+    id: Vec<u32>,
+    /// Stiffness of the density and divergence solves (warm start), m²/s².
+    kd: Vec<f32>,
+    kv: Vec<f32>,
+    // Scratch.
+    keys: Vec<u32>,
+    cells: CellIndex,
+    perm: Vec<u32>,
+    chunks: Vec<Chunk>,
+    local: Vec<Local>,
+    normals: Vec<Vec3>,
+    ext: Vec<Vec3>,
+    tmp3: Vec<Vec3>,
+    tmp1: Vec<f32>,
+    tmpu: Vec<u32>,
+    dfsph: Dfsph,
+    last_vmax: f64,
+}
+
+impl Solver {
+    /// A solver for fluid particles at `x` with velocities `v` (external
+    /// order) in `container`. Refuses (with a message) what it cannot simulate.
+    pub fn new(settings: SolverSettings, container: Container, x: Vec<Vec3>, v: Vec<Vec3>) -> Result<Solver, String> {
+        if x.is_empty() {
+            return Err("no fluid particles".into());
+        }
+        if x.len() >= u32::MAX as usize {
+            return Err(format!("{} particles is too many", x.len()));
+        }
+        let kernel = CubicSpline::new(settings.support as f32);
+        let s = settings.spacing;
+        let layers = (settings.support / s).ceil().max(1.0) as usize;
+        let (lo, hi) = container.bounds();
+        let margin = DVec3::splat((layers + 1) as f64 * s);
+        let cells = ((hi - lo + 2.0 * margin) / settings.support).ceil().element_product();
+        if cells > 3.0e7 {
+            return Err(format!(
+                "the container needs {cells:.2e} grid cells at support radius {} m (limit 3e7): use a coarser spacing or a smaller container",
+                settings.support
+            ));
+        }
+        let grid = Grid::new(lo - margin, hi + margin, settings.support);
+        let volume = lattice_volume(s, &kernel);
+        let boundary = BoundarySet::new(&grid, container.sample(s, layers), volume as f32);
+        let n = x.len();
+        Ok(Solver {
+            settings,
+            container,
+            kernel,
+            cohesion: Cohesion::new(settings.support as f32),
+            volume,
+            grid,
+            boundary,
+            x,
+            v,
+            id: (0..n as u32).collect(),
+            kd: vec![0.0; n],
+            kv: vec![0.0; n],
+            keys: vec![],
+            cells: CellIndex::default(),
+            perm: vec![],
+            chunks: vec![],
+            local: vec![],
+            normals: vec![],
+            ext: vec![],
+            tmp3: vec![],
+            tmp1: vec![],
+            tmpu: vec![],
+            dfsph: Dfsph::default(),
+            last_vmax: 0.0,
+        })
+    }
+
+    /// Number of fluid particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Number of wall particles.
+    pub fn boundary_len(&self) -> usize {
+        self.boundary.x.len()
+    }
+
+    /// Mass of one particle, kg.
+    pub fn mass(&self) -> f64 {
+        self.settings.rest_density * self.volume
+    }
+
+    /// Sorts the state along the z-order curve and rebuilds the neighbour lists.
+    fn neighbours(&mut self) {
+        sort_by_cell(&self.grid, &self.x, &mut self.keys, &mut self.cells, &mut self.perm);
+        let perm = &self.perm;
+        permute(&mut self.x, perm, &mut self.tmp3);
+        permute(&mut self.v, perm, &mut self.tmp3);
+        permute(&mut self.kd, perm, &mut self.tmp1);
+        permute(&mut self.kv, perm, &mut self.tmp1);
+        permute(&mut self.id, perm, &mut self.tmpu);
+        make_chunks(&self.cells, &mut self.chunks);
+        self.local.resize(self.x.len(), Local::default());
+        build_lists(
+            &self.grid,
+            &self.cells,
+            &self.x,
+            &self.boundary,
+            &self.kernel,
+            self.volume as f32,
+            &mut self.chunks,
+            &mut self.local,
+        );
+    }
+
+    /// Advances by `dt` in CFL-limited substeps. `external` is an
+    /// acceleration per particle in external order (or empty), m/s².
+    pub fn step(&mut self, dt: f64, inputs: &StepInputs, external: &[Vec3]) -> StepStats {
+        let st = self.settings;
+        let g = inputs.gravity.length() as f64;
+        let vmax = self.last_vmax + g * dt;
+        let signal = match st.scheme {
+            Scheme::Dfsph => vmax,
+            Scheme::Wcsph => st.sound_speed + vmax,
+        };
+        let dt_cfl = st.cfl * st.spacing / signal.max(1e-12);
+        let substeps = ((dt / dt_cfl).ceil() as u32).clamp(1, st.max_substeps);
+        let h = dt / substeps as f64;
+        let mut stats = StepStats {
+            substeps,
+            ..Default::default()
+        };
+        for _ in 0..substeps {
+            self.substep(h as f32, inputs, external, &mut stats);
+        }
+        // Kinetic energy and max speed, summed in a fixed order.
+        let (e, vm) = self
+            .v
+            .par_chunks(4096)
+            .map(|c| {
+                c.iter().fold((0.0f64, 0.0f64), |(e, m), v| {
+                    let s = v.length_squared() as f64;
+                    (e + s, m.max(s))
+                })
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((0.0, 0.0), |(a, b), (e, m)| (a + e, f64::max(b, m)));
+        stats.kinetic_energy = 0.5 * self.mass() * e;
+        stats.max_velocity = vm.sqrt();
+        self.last_vmax = stats.max_velocity;
+        stats
+    }
+
+    fn substep(&mut self, dt: f32, inputs: &StepInputs, external: &[Vec3], stats: &mut StepStats) {
+        let st = self.settings;
+        self.neighbours();
+        let n = self.x.len();
+        // Density error of the current positions.
+        let (sum, max) = self
+            .local
+            .par_chunks(4096)
+            .map(|c| {
+                c.iter().fold((0.0f64, f64::NEG_INFINITY), |(s, m), l| {
+                    let e = l.density as f64 - 1.0;
+                    (s + e.max(0.0), m.max(e))
+                })
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((0.0, f64::NEG_INFINITY), |(a, b), (s, m)| (a + s, f64::max(b, m)));
+        stats.density_error = sum / n as f64;
+        stats.density_error_max = max;
+
+        let solve = |tolerance| SolveSettings {
+            tolerance,
+            min_iterations: st.min_iterations,
+            max_iterations: st.max_iterations,
+            warm_start: 0.5,
+        };
+        if st.scheme == Scheme::Dfsph && st.divergence_solve {
+            let s = self.dfsph.divergence(&self.chunks, &self.local, &mut self.v, &mut self.kv, dt, solve(st.divergence_tolerance));
+            stats.divergence_iterations += s.iterations;
+        } else {
+            self.kv.iter_mut().for_each(|k| *k = 0.0);
+        }
+
+        // Non-pressure forces.
+        let cohesion = &self.cohesion;
+        let gamma = if inputs.surface_tension > 0.0 {
+            cohesion_coefficient(inputs.surface_tension, st.rest_density, cohesion) as f32
+        } else {
+            0.0
+        };
+        if gamma > 0.0 {
+            self.normals.resize(n, Vec3::ZERO);
+            normals(&self.chunks, self.kernel.h(), &mut self.normals);
+        } else {
+            self.normals.clear();
+        }
+        self.ext.clear();
+        if !external.is_empty() {
+            let id = &self.id;
+            self.ext.par_extend((0..n).into_par_iter().map(|i| external[id[i] as usize]));
+        }
+        let fs = ForceSettings {
+            viscosity: inputs.viscosity as f32,
+            gamma,
+            rest_density: st.rest_density as f32,
+            volume: self.volume as f32,
+            h: self.kernel.h(),
+            gravity: inputs.gravity,
+        };
+        self.tmp3.resize(n, Vec3::ZERO);
+        integrate_forces(&self.chunks, &self.local, &self.x, &self.v, &self.normals, &self.ext, cohesion, &fs, dt, &mut self.tmp3);
+        std::mem::swap(&mut self.v, &mut self.tmp3);
+
+        // Pressure.
+        match st.scheme {
+            Scheme::Dfsph => {
+                let s = self.dfsph.density(&self.chunks, &self.local, &mut self.v, &mut self.kd, dt, solve(st.density_tolerance));
+                stats.density_iterations += s.iterations;
+                stats.solver_error = s.error;
+            }
+            Scheme::Wcsph => {
+                wcsph_stiffness(&self.local, st.sound_speed as f32, &mut self.kd);
+                apply_pressure(&self.chunks, &self.local, &self.kd, &mut self.v, dt);
+            }
+        }
+
+        // Positions (symplectic Euler), with the wall as a safety net.
+        let c = self.container;
+        let margin = (0.01 * st.spacing) as f32;
+        let outside: usize = self
+            .x
+            .par_chunks_mut(4096)
+            .zip(self.v.par_chunks_mut(4096))
+            .map(|(xs, vs)| {
+                let mut out = 0;
+                for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
+                    *x += *v * dt;
+                    if !c.contains(*x) {
+                        out += 1;
+                        c.project(x, v, margin);
+                    }
+                }
+                out
+            })
+            .sum();
+        stats.outside += outside;
+    }
+
+    /// Writes the state in external order.
+    pub fn export(&self, pos: &mut Vec<Vec3>, vel: &mut Vec<Vec3>, dens: &mut Vec<f32>, press: &mut Vec<f32>) {
+        let n = self.x.len();
+        let rho0 = self.settings.rest_density as f32;
+        pos.resize(n, Vec3::ZERO);
+        vel.resize(n, Vec3::ZERO);
+        dens.resize(n, 0.0);
+        press.resize(n, 0.0);
+        let has_local = self.local.len() == n;
+        for i in 0..n {
+            let e = self.id[i] as usize;
+            pos[e] = self.x[i];
+            vel[e] = self.v[i];
+            let r = if has_local { self.local[i].density } else { 1.0 };
+            dens[e] = r * rho0;
+            // p = k ρ² / ρ0 with ρ = ρ0 r
+            press[e] = (self.kd[i] + self.kv[i]) * r * r * rho0;
+        }
+    }
+}
+
+/// Reorders `data` so that slot i holds old element `perm[i]`.
+fn permute<T: Copy + Send + Sync + Default>(data: &mut Vec<T>, perm: &[u32], tmp: &mut Vec<T>) {
+    tmp.clear();
+    tmp.par_extend(perm.par_iter().map(|&p| data[p as usize]));
+    std::mem::swap(data, tmp);
+}

@@ -11,6 +11,8 @@ use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 
+mod sph;
+
 /// Arguments of `ferroflow bench`.
 #[derive(Args)]
 pub struct BenchArgs {
@@ -72,10 +74,16 @@ pub struct Case {
 
 /// Every case, in the order they run.
 fn cases() -> Vec<Case> {
-    vec![Case {
-        name: "engine/lattice_step",
-        run: engine_overhead,
-    }]
+    vec![
+        Case {
+            name: "engine/lattice_step",
+            run: engine_overhead,
+        },
+        Case {
+            name: "sph/dam_break",
+            run: sph::dam_break,
+        },
+    ]
 }
 
 /// Median of wall times, ms.

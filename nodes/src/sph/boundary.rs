@@ -27,13 +27,27 @@ impl Container {
     /// The parameter declarations of the `container` structure.
     pub fn param_specs() -> Vec<ParamSpec> {
         vec![
-            ParamSpec::choice("kind", &["box", "dish"], "box", "box (closed unless open_top) or round dish (open top)").constant(),
+            ParamSpec::choice(
+                "kind",
+                &["box", "dish"],
+                "box",
+                "box (closed unless open_top) or round dish (open top)",
+            )
+            .constant(),
             ParamSpec::vec3("min", "m", [0.0, 0.0, 0.0], "box: lower corner").constant(),
             ParamSpec::vec3("max", "m", [1.0, 1.0, 1.0], "box: upper corner").constant(),
-            ParamSpec::bool("open_top", false, "box: no lid (particles may leave through the top)"),
+            ParamSpec::bool(
+                "open_top",
+                false,
+                "box: no lid (particles may leave through the top)",
+            ),
             ParamSpec::vec3("center", "m", [0.0, 0.0, 0.0], "dish: centre of the floor").constant(),
-            ParamSpec::float("radius", "m", 0.05, "dish: inner radius").positive().constant(),
-            ParamSpec::float("height", "m", 0.02, "dish: wall height above the floor").positive().constant(),
+            ParamSpec::float("radius", "m", 0.05, "dish: inner radius")
+                .positive()
+                .constant(),
+            ParamSpec::float("height", "m", 0.02, "dish: wall height above the floor")
+                .positive()
+                .constant(),
         ]
     }
 
@@ -97,13 +111,17 @@ impl Container {
         }
     }
 
-    /// Moves `x` back inside (a safety net; the count of particles that
-    /// needed it is reported) and removes the outward velocity.
-    pub fn project(&self, x: &mut Vec3, v: &mut Vec3, margin: f32) {
+    /// The wall response: keeps the centre of a particle at least `band`
+    /// off the walls (its rest radius is half a spacing) and removes its
+    /// velocity into the wall, returning whether it had to. Boundary particles
+    /// only push back on compression, and a lone splash particle never gets
+    /// compressed, so without this it would pass through the wall.
+    pub fn collide(&self, x: &mut Vec3, v: &mut Vec3, band: f32) -> bool {
+        let mut hit = false;
         match *self {
             Container::Box { min, max, open_top } => {
-                let lo = min.as_vec3() + Vec3::splat(margin);
-                let mut hi = max.as_vec3() - Vec3::splat(margin);
+                let lo = min.as_vec3() + Vec3::splat(band);
+                let mut hi = max.as_vec3() - Vec3::splat(band);
                 if open_top {
                     hi.z = f32::INFINITY;
                 }
@@ -111,32 +129,43 @@ impl Container {
                     if x[a] < lo[a] {
                         x[a] = lo[a];
                         v[a] = v[a].max(0.0);
+                        hit = true;
                     }
                     if x[a] > hi[a] {
                         x[a] = hi[a];
                         v[a] = v[a].min(0.0);
+                        hit = true;
                     }
                 }
             }
-            Container::Dish { center, radius, .. } => {
+            Container::Dish {
+                center,
+                radius,
+                height,
+            } => {
                 let c = center.as_vec3();
-                if x.z < c.z + margin {
-                    x.z = c.z + margin;
+                if x.z < c.z + band {
+                    x.z = c.z + band;
                     v.z = v.z.max(0.0);
+                    hit = true;
                 }
                 let d = Vec3::new(x.x - c.x, x.y - c.y, 0.0);
                 let r = d.length();
-                let rmax = radius as f32 - margin;
-                if r > rmax {
+                let rmax = radius as f32 - band;
+                // Above the rim the wall does not act (open top).
+                let below_rim = x.z <= (center.z + height) as f32;
+                if r > rmax && below_rim {
                     let n = d / r;
                     *x -= n * (r - rmax);
                     let vn = v.dot(n);
                     if vn > 0.0 {
                         *v -= n * vn;
                     }
+                    hit = true;
                 }
             }
         }
+        hit
     }
 
     /// Boundary particles for fluid spacing `s`, `layers` deep, m.
@@ -155,8 +184,9 @@ impl Container {
                 for k in -l..ztop {
                     for j in -l..ny + l {
                         for i in -l..nx + l {
-                            let inside =
-                                (0..nx).contains(&i) && (0..ny).contains(&j) && (0..nz).contains(&k);
+                            let inside = (0..nx).contains(&i)
+                                && (0..ny).contains(&j)
+                                && (0..nz).contains(&k);
                             if inside {
                                 continue;
                             }
@@ -242,7 +272,7 @@ mod tests {
         assert!(!c.contains(Vec3::new(0.0, 0.0, -0.001)));
         let mut x = Vec3::new(0.07, 0.0, -0.01);
         let mut v = Vec3::new(1.0, 0.0, -1.0);
-        c.project(&mut x, &mut v, 1e-4);
+        assert!(c.collide(&mut x, &mut v, 1e-4));
         assert!(c.contains(x));
         assert!(v.x <= 0.0 && v.z >= 0.0);
         assert!(c.sample(0.005, 2).iter().all(|p| !c.contains(*p)));

@@ -89,7 +89,9 @@ pub fn integrate_forces(
                     let r = r2.sqrt();
                     let kij = 2.0 / (local[i].density + local[j].density);
                     let coh = d * (mass * cohesion.c(r) / r.max(1e-12));
-                    let curv = (normals[i] - normals[j]) * s.rest_density;
+                    // Akinci et al. weigh curvature against cohesion with masses in kg
+                    // (F = −γ m_i (n_i − n_j)): the same γ here, times 1 kg/m³.
+                    let curv = normals[i] - normals[j];
                     at -= (coh + curv) * kij;
                 }
             }

@@ -139,21 +139,36 @@ impl SphNode {
             _ => WATER,
         };
         let spacing = p.f64("spacing");
-        let support = p.get("support_radius").map(|_| p.f64("support_radius")).unwrap_or(2.0 * spacing);
+        let support = p
+            .get("support_radius")
+            .map(|_| p.f64("support_radius"))
+            .unwrap_or(2.0 * spacing);
         if support < spacing || support > 5.0 * spacing {
             return Err(NodeError::param(
                 "support_radius",
-                format!("support radius {support} m must lie between 1 and 5 spacings ({spacing} m)"),
+                format!(
+                    "support radius {support} m must lie between 1 and 5 spacings ({spacing} m)"
+                ),
             ));
         }
-        let rest_density = p.get("density").map(|_| p.f64("density")).unwrap_or(preset.density);
+        let rest_density = p
+            .get("density")
+            .map(|_| p.f64("density"))
+            .unwrap_or(preset.density);
         let (min_it, max_it) = (p.int("min_iterations"), p.int("max_iterations"));
         if min_it > max_it {
-            return Err(NodeError::param("min_iterations", format!("min_iterations {min_it} exceeds max_iterations {max_it}")));
+            return Err(NodeError::param(
+                "min_iterations",
+                format!("min_iterations {min_it} exceeds max_iterations {max_it}"),
+            ));
         }
         let container = Container::from_params(p.structure("container"))?;
         let mut settings = SolverSettings {
-            scheme: if p.str("scheme") == "wcsph" { Scheme::Wcsph } else { Scheme::Dfsph },
+            scheme: if p.str("scheme") == "wcsph" {
+                Scheme::Wcsph
+            } else {
+                Scheme::Dfsph
+            },
             rest_density,
             spacing,
             support,
@@ -178,14 +193,28 @@ impl SphNode {
             let (lo, hi) = container.bounds();
             let est = ((hi - lo) / spacing).element_product();
             if est > crate::lattice::MAX_PARTICLES {
-                return Err(NodeError::param("spacing", format!("spacing {spacing} m would make about {est:.2e} particles in the container (limit {:.0e})", crate::lattice::MAX_PARTICLES)));
+                return Err(NodeError::param(
+                    "spacing",
+                    format!(
+                        "spacing {spacing} m would make about {est:.2e} particles in the container (limit {:.0e})",
+                        crate::lattice::MAX_PARTICLES
+                    ),
+                ));
             }
             let x = shape.fill(spacing);
             if x.is_empty() {
-                return Err(NodeError::param("fluid", format!("the fluid shape holds no particle at spacing {spacing} m")));
+                return Err(NodeError::param(
+                    "fluid",
+                    format!("the fluid shape holds no particle at spacing {spacing} m"),
+                ));
             }
             if let Some(out) = x.iter().find(|q| !container.contains(**q)) {
-                return Err(NodeError::param("fluid", format!("the fluid shape reaches outside its container (particle at {out} m; container {container:?})")));
+                return Err(NodeError::param(
+                    "fluid",
+                    format!(
+                        "the fluid shape reaches outside its container (particle at {out} m; container {container:?})"
+                    ),
+                ));
             }
             let height = fluid_height(&x) + 0.5 * spacing;
             if settings.sound_speed == 0.0 {
@@ -193,7 +222,9 @@ impl SphNode {
                 node.settings = settings;
             }
             let v = vec![Vec3::ZERO; x.len()];
-            node.solver = Some(Solver::new(settings, container, x, v).map_err(|m| NodeError::param("fluid", m))?);
+            node.solver = Some(
+                Solver::new(settings, container, x, v).map_err(|m| NodeError::param("fluid", m))?,
+            );
         }
         Ok(node)
     }
@@ -208,27 +239,48 @@ impl SphNode {
             port: "particles".into(),
             message: m.into(),
         };
-        let p = ctx.particles("particles").ok_or_else(|| input("fluid.shape is `input` but no particles arrived at step 0"))?;
+        let p = ctx
+            .particles("particles")
+            .ok_or_else(|| input("fluid.shape is `input` but no particles arrived at step 0"))?;
         if p.is_empty() {
             return Err(input("zero particles"));
         }
         if p.velocities.len() != p.len() {
-            return Err(input(&format!("{} velocities for {} positions", p.velocities.len(), p.len())));
+            return Err(input(&format!(
+                "{} velocities for {} positions",
+                p.velocities.len(),
+                p.len()
+            )));
         }
         if let Some(q) = p.positions.iter().find(|q| !self.container.contains(**q)) {
-            return Err(input(&format!("particle at {q} m lies outside the container")));
+            return Err(input(&format!(
+                "particle at {q} m lies outside the container"
+            )));
         }
         let mut settings = self.settings;
         if settings.sound_speed == 0.0 {
-            settings.sound_speed = 10.0 * (2.0 * 9.81 * (fluid_height(&p.positions) + 0.5 * settings.spacing)).sqrt();
+            settings.sound_speed =
+                10.0 * (2.0 * 9.81 * (fluid_height(&p.positions) + 0.5 * settings.spacing)).sqrt();
         }
-        self.solver = Some(Solver::new(settings, self.container, p.positions.clone(), p.velocities.clone()).map_err(|m| input(&m))?);
+        self.solver = Some(
+            Solver::new(
+                settings,
+                self.container,
+                p.positions.clone(),
+                p.velocities.clone(),
+            )
+            .map_err(|m| input(&m))?,
+        );
         Ok(())
     }
 }
 
 fn fluid_height(x: &[Vec3]) -> f64 {
-    let (lo, hi) = x.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p.z), b.max(p.z)));
+    let (lo, hi) = x
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.z), b.max(p.z))
+        });
     (hi - lo).max(0.0) as f64
 }
 
@@ -241,8 +293,14 @@ impl Node for SphNode {
         let t = ctx.time;
         let inputs = StepInputs {
             gravity: p.vec3_at("gravity", t).as_vec3(),
-            viscosity: p.get("viscosity").map(|_| p.f64_at("viscosity", t)).unwrap_or(self.preset.viscosity),
-            surface_tension: p.get("surface_tension").map(|_| p.f64_at("surface_tension", t)).unwrap_or(self.preset.surface_tension),
+            viscosity: p
+                .get("viscosity")
+                .map(|_| p.f64_at("viscosity", t))
+                .unwrap_or(self.preset.viscosity),
+            surface_tension: p
+                .get("surface_tension")
+                .map(|_| p.f64_at("surface_tension", t))
+                .unwrap_or(self.preset.surface_tension),
         };
         let mut settings_changed = self.settings;
         settings_changed.divergence_solve = p.bool("divergence_solve");
@@ -257,14 +315,19 @@ impl Node for SphNode {
             if f.values.len() != n {
                 return Err(NodeError::Input {
                     port: "force".into(),
-                    message: format!("{} force values for {n} particles (the force must come from this node's previous output)", f.values.len()),
+                    message: format!(
+                        "{} force values for {n} particles (the force must come from this node's previous output)",
+                        f.values.len()
+                    ),
                 });
             }
             let inv = (1.0 / solver.settings.rest_density) as f32;
             accel.extend(f.values.iter().map(|f| *f * inv));
         }
         solver.settings.divergence_solve = settings_changed.divergence_solve;
-        solver.settings.min_iterations = settings_changed.min_iterations.min(settings_changed.max_iterations);
+        solver.settings.min_iterations = settings_changed
+            .min_iterations
+            .min(settings_changed.max_iterations);
         solver.settings.max_iterations = settings_changed.max_iterations;
         solver.settings.max_substeps = settings_changed.max_substeps;
         let stats = solver.step(ctx.dt, &inputs, &accel);
@@ -273,7 +336,12 @@ impl Node for SphNode {
             mass: solver.mass() as f32,
             ..Default::default()
         };
-        solver.export(&mut out.positions, &mut out.velocities, &mut out.densities, &mut out.pressures);
+        solver.export(
+            &mut out.positions,
+            &mut out.velocities,
+            &mut out.densities,
+            &mut out.pressures,
+        );
         let mut m = Metrics::default();
         m.push("kinetic_energy", stats.kinetic_energy);
         m.push("density_error_mean", stats.density_error);
@@ -284,6 +352,8 @@ impl Node for SphNode {
         m.push("divergence_iterations", stats.divergence_iterations as f64);
         m.push("max_velocity", stats.max_velocity);
         m.push("outside", stats.outside as f64);
+        m.push("wall_crossings", stats.wall_crossings as f64);
+        m.push("wall_contacts", stats.wall_contacts as f64);
         m.push("particles", n as f64);
         ctx.emit("particles", out);
         ctx.emit("metrics", m);

@@ -86,7 +86,11 @@ impl Grid {
     fn coord(&self, x: Vec3) -> [u32; 3] {
         let c = (x - self.lo) * self.inv_cell;
         let f = |v: f32, d: u32| (v.max(0.0) as u32).min(d - 1);
-        [f(c.x, self.dims[0]), f(c.y, self.dims[1]), f(c.z, self.dims[2])]
+        [
+            f(c.x, self.dims[0]),
+            f(c.y, self.dims[1]),
+            f(c.z, self.dims[2]),
+        ]
     }
 
     /// The z-order rank of the cell holding `x`.
@@ -115,7 +119,8 @@ impl Grid {
                         continue;
                     }
                     let lin = xx as usize
-                        + self.dims[0] as usize * (yy as usize + self.dims[1] as usize * zz as usize);
+                        + self.dims[0] as usize
+                            * (yy as usize + self.dims[1] as usize * zz as usize);
                     out.push(self.rank_of[lin]);
                 }
             }
@@ -133,7 +138,13 @@ pub struct CellIndex {
 
 /// Sorts positions into cell order: fills `keys` and `cells`, and returns
 /// in `perm` the old index of each new slot (a stable counting sort, O(n)).
-pub fn sort_by_cell(grid: &Grid, x: &[Vec3], keys: &mut Vec<u32>, cells: &mut CellIndex, perm: &mut Vec<u32>) {
+pub fn sort_by_cell(
+    grid: &Grid,
+    x: &[Vec3],
+    keys: &mut Vec<u32>,
+    cells: &mut CellIndex,
+    perm: &mut Vec<u32>,
+) {
     keys.clear();
     keys.par_extend(x.par_iter().map(|p| grid.rank(*p)));
     let nc = grid.cells();
@@ -192,6 +203,8 @@ pub struct Local {
     pub alpha: f32,
     /// Number of fluid neighbours.
     pub count: u32,
+    /// Number of fluid and boundary neighbours.
+    pub count_all: u32,
 }
 
 /// Static boundary particles, sorted into the same grid once.
@@ -277,7 +290,10 @@ pub fn build_lists(
         let mut cand_idx: Vec<u32> = Vec::with_capacity(256);
         let mut bcand: Vec<Vec3> = Vec::with_capacity(256);
         for c in ch.cell_begin..ch.cell_end {
-            let (p0, p1) = (cells.start[c as usize] as usize, cells.start[c as usize + 1] as usize);
+            let (p0, p1) = (
+                cells.start[c as usize] as usize,
+                cells.start[c as usize + 1] as usize,
+            );
             if p0 == p1 {
                 continue;
             }
@@ -286,10 +302,16 @@ pub fn build_lists(
             cand_idx.clear();
             bcand.clear();
             for &r in &around {
-                let (a, b) = (cells.start[r as usize] as usize, cells.start[r as usize + 1] as usize);
+                let (a, b) = (
+                    cells.start[r as usize] as usize,
+                    cells.start[r as usize + 1] as usize,
+                );
                 cand.extend_from_slice(&x[a..b]);
                 cand_idx.extend(a as u32..b as u32);
-                let (a, b) = (cb.start[r as usize] as usize, cb.start[r as usize + 1] as usize);
+                let (a, b) = (
+                    cb.start[r as usize] as usize,
+                    cb.start[r as usize + 1] as usize,
+                );
                 bcand.extend_from_slice(&boundary.x[a..b]);
             }
             for i in p0..p1 {
@@ -314,10 +336,12 @@ pub fn build_lists(
                 let count = ch.nbr.len() as u32 - ch.offsets.last().copied().unwrap_or(0);
                 ch.offsets.push(ch.nbr.len() as u32);
                 let mut gb = Vec3::ZERO;
+                let mut nb = 0;
                 for &xb in &bcand {
                     let d = xi - xb;
                     let r2 = d.length_squared();
                     if r2 < h2 {
+                        nb += 1;
                         let r = r2.sqrt();
                         rho += boundary.volume * kernel.w(r);
                         gb += d * (boundary.volume * kernel.grad_over_r(r));
@@ -330,6 +354,7 @@ pub fn build_lists(
                     grad_b: gb,
                     alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
                     count,
+                    count_all: count + nb,
                 };
             }
         }
@@ -353,7 +378,9 @@ mod tests {
         // Pseudo-random points (a fixed LCG) in a unit box.
         let mut s = 12345u64;
         let mut rnd = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
         let x: Vec<Vec3> = (0..3000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();
@@ -368,14 +395,25 @@ mod tests {
         let boundary = BoundarySet::new(&grid, vec![], 0.0);
         let mut local = vec![Local::default(); xs.len()];
         let k = CubicSpline::new(h);
-        build_lists(&grid, &cells, &xs, &boundary, &k, 1.0, &mut chunks, &mut local);
+        build_lists(
+            &grid,
+            &cells,
+            &xs,
+            &boundary,
+            &k,
+            1.0,
+            &mut chunks,
+            &mut local,
+        );
         for ch in &chunks {
             for i in ch.begin..ch.end {
                 let (nb, _) = ch.of(i);
                 let mut got: Vec<u32> = nb.to_vec();
                 got.sort();
                 let want: Vec<u32> = (0..xs.len() as u32)
-                    .filter(|&j| j as usize != i && (xs[i] - xs[j as usize]).length_squared() < h * h)
+                    .filter(|&j| {
+                        j as usize != i && (xs[i] - xs[j as usize]).length_squared() < h * h
+                    })
                     .collect();
                 assert_eq!(got, want, "particle {i}");
                 assert_eq!(local[i].count as usize, want.len());

@@ -12,9 +12,11 @@ use rayon::prelude::*;
 
 use super::neighbors::{Chunk, Local, split_mut};
 
-/// Particles with fewer fluid neighbours are free-surface strays: they get
-/// no pressure (their density estimate is meaningless).
-const MIN_NEIGHBOURS: u32 = 4;
+/// The divergence solve leaves particles with fewer neighbours (fluid and
+/// wall) alone, as SPlisHSPlasH does: at a deficient free surface the
+/// velocity divergence estimate is unreliable, and correcting it kicks
+/// splashes (20 of the ~33 neighbours of a full neighbourhood at h = 2 spacings).
+const DIVERGENCE_MIN_NEIGHBOURS: u32 = 20;
 
 /// Outcome of one iterative solve.
 #[derive(Clone, Copy, Debug, Default)]
@@ -120,7 +122,7 @@ impl Dfsph {
             let inv_dt = 1.0 / dt;
             err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
                 let l = &local[i];
-                if l.count < MIN_NEIGHBOURS || d <= 0.0 {
+                if d <= 0.0 || l.count_all < DIVERGENCE_MIN_NEIGHBOURS {
                     return (0.0, 0.0);
                 }
                 // Eq. (κ^v_i = (1/dt) Dρ_i/Dt α_i) in density-ratio form.
@@ -172,9 +174,6 @@ impl Dfsph {
                 // Predicted density, clamped at rest density: a free surface
                 // expands freely (no tensile pressure).
                 let e = (l.density + dt * d - 1.0).max(0.0);
-                if l.count < MIN_NEIGHBOURS {
-                    return (0.0, 0.0);
-                }
                 (e * inv_dt2 * l.alpha, e as f64)
             }) / n as f64;
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
@@ -199,7 +198,7 @@ pub fn wcsph_stiffness(local: &[Local], sound_speed: f32, k: &mut [f32]) {
     let b = sound_speed * sound_speed / 7.0; // B / ρ0
     k.par_iter_mut().zip(local).for_each(|(k, l)| {
         let r = l.density;
-        *k = if l.count < MIN_NEIGHBOURS || r <= 1.0 {
+        *k = if r <= 1.0 {
             0.0
         } else {
             b * (r.powi(7) - 1.0) / (r * r)

@@ -8,7 +8,9 @@ use rayon::prelude::*;
 use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
 use super::kernel::{Cohesion, CubicSpline};
-use super::neighbors::{BoundarySet, CellIndex, Chunk, Grid, Local, build_lists, make_chunks, sort_by_cell};
+use super::neighbors::{
+    BoundarySet, CellIndex, Chunk, Grid, Local, build_lists, make_chunks, sort_by_cell,
+};
 use super::pressure::{Dfsph, SolveSettings, apply_pressure, wcsph_stiffness};
 
 /// Pressure scheme.
@@ -67,7 +69,11 @@ pub struct StepStats {
     pub density_error_max: f64,
     /// Residual the density solve stopped at (last substep).
     pub solver_error: f64,
-    /// Particles found outside the container after integration (then put back).
+    /// Particle moves that ended beyond a wall face, before the wall response (summed over substeps).
+    pub wall_crossings: usize,
+    /// Particles the wall response had to hold off a wall (summed over substeps).
+    pub wall_contacts: usize,
+    /// Particles outside the container at the end of the step (must stay 0).
     pub outside: usize,
     pub max_velocity: f64,
     /// Kinetic energy, J.
@@ -126,7 +132,12 @@ pub struct Solver {
 impl Solver {
     /// A solver for fluid particles at `x` with velocities `v` (external
     /// order) in `container`. Refuses (with a message) what it cannot simulate.
-    pub fn new(settings: SolverSettings, container: Container, x: Vec<Vec3>, v: Vec<Vec3>) -> Result<Solver, String> {
+    pub fn new(
+        settings: SolverSettings,
+        container: Container,
+        x: Vec<Vec3>,
+        v: Vec<Vec3>,
+    ) -> Result<Solver, String> {
         if x.is_empty() {
             return Err("no fluid particles".into());
         }
@@ -138,7 +149,9 @@ impl Solver {
         let layers = (settings.support / s).ceil().max(1.0) as usize;
         let (lo, hi) = container.bounds();
         let margin = DVec3::splat((layers + 1) as f64 * s);
-        let cells = ((hi - lo + 2.0 * margin) / settings.support).ceil().element_product();
+        let cells = ((hi - lo + 2.0 * margin) / settings.support)
+            .ceil()
+            .element_product();
         if cells > 3.0e7 {
             return Err(format!(
                 "the container needs {cells:.2e} grid cells at support radius {} m (limit 3e7): use a coarser spacing or a smaller container",
@@ -194,7 +207,13 @@ impl Solver {
 
     /// Sorts the state along the z-order curve and rebuilds the neighbour lists.
     fn neighbours(&mut self) {
-        sort_by_cell(&self.grid, &self.x, &mut self.keys, &mut self.cells, &mut self.perm);
+        sort_by_cell(
+            &self.grid,
+            &self.x,
+            &mut self.keys,
+            &mut self.cells,
+            &mut self.perm,
+        );
         let perm = &self.perm;
         permute(&mut self.x, perm, &mut self.tmp3);
         permute(&mut self.v, perm, &mut self.tmp3);
@@ -249,6 +268,8 @@ impl Solver {
             .into_iter()
             .fold((0.0, 0.0), |(a, b), (e, m)| (a + e, f64::max(b, m)));
         stats.kinetic_energy = 0.5 * self.mass() * e;
+        let c = self.container;
+        stats.outside = self.x.par_iter().filter(|x| !c.contains(**x)).count();
         stats.max_velocity = vm.sqrt();
         self.last_vmax = stats.max_velocity;
         stats
@@ -270,7 +291,9 @@ impl Solver {
             })
             .collect::<Vec<_>>()
             .into_iter()
-            .fold((0.0, f64::NEG_INFINITY), |(a, b), (s, m)| (a + s, f64::max(b, m)));
+            .fold((0.0, f64::NEG_INFINITY), |(a, b), (s, m)| {
+                (a + s, f64::max(b, m))
+            });
         stats.density_error = sum / n as f64;
         stats.density_error_max = max;
 
@@ -281,7 +304,14 @@ impl Solver {
             warm_start: 0.5,
         };
         if st.scheme == Scheme::Dfsph && st.divergence_solve {
-            let s = self.dfsph.divergence(&self.chunks, &self.local, &mut self.v, &mut self.kv, dt, solve(st.divergence_tolerance));
+            let s = self.dfsph.divergence(
+                &self.chunks,
+                &self.local,
+                &mut self.v,
+                &mut self.kv,
+                dt,
+                solve(st.divergence_tolerance),
+            );
             stats.divergence_iterations += s.iterations;
         } else {
             self.kv.iter_mut().for_each(|k| *k = 0.0);
@@ -303,7 +333,8 @@ impl Solver {
         self.ext.clear();
         if !external.is_empty() {
             let id = &self.id;
-            self.ext.par_extend((0..n).into_par_iter().map(|i| external[id[i] as usize]));
+            self.ext
+                .par_extend((0..n).into_par_iter().map(|i| external[id[i] as usize]));
         }
         let fs = ForceSettings {
             viscosity: inputs.viscosity as f32,
@@ -314,13 +345,31 @@ impl Solver {
             gravity: inputs.gravity,
         };
         self.tmp3.resize(n, Vec3::ZERO);
-        integrate_forces(&self.chunks, &self.local, &self.x, &self.v, &self.normals, &self.ext, cohesion, &fs, dt, &mut self.tmp3);
+        integrate_forces(
+            &self.chunks,
+            &self.local,
+            &self.x,
+            &self.v,
+            &self.normals,
+            &self.ext,
+            cohesion,
+            &fs,
+            dt,
+            &mut self.tmp3,
+        );
         std::mem::swap(&mut self.v, &mut self.tmp3);
 
         // Pressure.
         match st.scheme {
             Scheme::Dfsph => {
-                let s = self.dfsph.density(&self.chunks, &self.local, &mut self.v, &mut self.kd, dt, solve(st.density_tolerance));
+                let s = self.dfsph.density(
+                    &self.chunks,
+                    &self.local,
+                    &mut self.v,
+                    &mut self.kd,
+                    dt,
+                    solve(st.density_tolerance),
+                );
                 stats.density_iterations += s.iterations;
                 stats.solver_error = s.error;
             }
@@ -332,28 +381,33 @@ impl Solver {
 
         // Positions (symplectic Euler), with the wall as a safety net.
         let c = self.container;
-        let margin = (0.01 * st.spacing) as f32;
-        let outside: usize = self
+        let band = (0.25 * st.spacing) as f32;
+        let (crossed, contacts): (usize, usize) = self
             .x
             .par_chunks_mut(4096)
             .zip(self.v.par_chunks_mut(4096))
             .map(|(xs, vs)| {
-                let mut out = 0;
+                let (mut crossed, mut hit) = (0, 0);
                 for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
                     *x += *v * dt;
-                    if !c.contains(*x) {
-                        out += 1;
-                        c.project(x, v, margin);
-                    }
+                    crossed += !c.contains(*x) as usize;
+                    hit += c.collide(x, v, band) as usize;
                 }
-                out
+                (crossed, hit)
             })
-            .sum();
-        stats.outside += outside;
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        stats.wall_crossings += crossed;
+        stats.wall_contacts += contacts;
     }
 
     /// Writes the state in external order.
-    pub fn export(&self, pos: &mut Vec<Vec3>, vel: &mut Vec<Vec3>, dens: &mut Vec<f32>, press: &mut Vec<f32>) {
+    pub fn export(
+        &self,
+        pos: &mut Vec<Vec3>,
+        vel: &mut Vec<Vec3>,
+        dens: &mut Vec<f32>,
+        press: &mut Vec<f32>,
+    ) {
         let n = self.x.len();
         let rho0 = self.settings.rest_density as f32;
         pos.resize(n, Vec3::ZERO);
@@ -365,7 +419,11 @@ impl Solver {
             let e = self.id[i] as usize;
             pos[e] = self.x[i];
             vel[e] = self.v[i];
-            let r = if has_local { self.local[i].density } else { 1.0 };
+            let r = if has_local {
+                self.local[i].density
+            } else {
+                1.0
+            };
             dens[e] = r * rho0;
             // p = k ρ² / ρ0 with ρ = ρ0 r
             press[e] = (self.kd[i] + self.kv[i]) * r * r * rho0;

@@ -7,4 +7,5 @@ mod test_nodes;
 
 mod cli;
 mod scheduler;
+mod sph;
 mod validation;

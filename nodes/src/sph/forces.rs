@@ -4,7 +4,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::kernel::Cohesion;
+use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{Chunk, Local, split_mut};
 
 /// Coefficients of the non-pressure forces.
@@ -23,6 +23,8 @@ pub struct ForceSettings {
     pub h: f32,
     /// Body acceleration (gravity), m/s².
     pub gravity: Vec3,
+    /// XSPH velocity smoothing ε (Monaghan 1989), dimensionless.
+    pub xsph: f32,
 }
 
 /// γ of Akinci et al. 2013 such that a flat interface of their cohesion
@@ -51,6 +53,8 @@ pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
 /// "standard" model), a_i = 2(d+2) ν Σ_j V_j (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij.
 /// Surface tension (σ > 0): Akinci et al. 2013 cohesion (Eq. 1) plus
 /// curvature (Eq. 4), scaled by K_ij = 2ρ0/(ρ_i + ρ_j) (Eq. 6).
+/// XSPH (ε > 0) blends each velocity towards its neighbours' — numerical
+/// damping of particle noise, off by default.
 /// `external` is an acceleration per particle (force density / ρ0) or empty.
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_forces(
@@ -61,6 +65,7 @@ pub fn integrate_forces(
     normals: &[Vec3],
     external: &[Vec3],
     cohesion: &Cohesion,
+    kernel: &CubicSpline,
     s: &ForceSettings,
     dt: f32,
     v_out: &mut [Vec3],
@@ -80,11 +85,16 @@ pub fn integrate_forces(
             }
             let mut av = Vec3::ZERO;
             let mut at = Vec3::ZERO;
+            let mut ax = Vec3::ZERO;
             for (&j, &gij) in nb.iter().zip(g) {
                 let j = j as usize;
                 let d = xi - x[j];
                 let r2 = d.length_squared();
-                av += gij * ((vi - v[j]).dot(d) / (r2 + eps));
+                let vij = vi - v[j];
+                av += gij * (vij.dot(d) / (r2 + eps));
+                if s.xsph > 0.0 {
+                    ax -= vij * kernel.w(r2.sqrt());
+                }
                 if tension {
                     let r = r2.sqrt();
                     let kij = 2.0 / (local[i].density + local[j].density);
@@ -96,7 +106,8 @@ pub fn integrate_forces(
                 }
             }
             a += av * visc + at * s.gamma;
-            out[i - ch.begin] = vi + a * dt;
+            // XSPH: v_i += ε Σ_j V_j (v_j − v_i) W_ij.
+            out[i - ch.begin] = vi + a * dt + ax * (s.xsph * s.volume);
         }
     });
 }

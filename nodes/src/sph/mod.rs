@@ -87,6 +87,7 @@ pub fn info() -> NodeTypeInfo {
     .param(ParamSpec::float("density", "kg/m³", 998.2, "rest density (default: the preset's)").positive().constant().optional())
     .param(ParamSpec::float("viscosity", "m²/s", 1.004e-6, "kinematic viscosity ν (default: the preset's)").min(0.0).optional())
     .param(ParamSpec::float("surface_tension", "N/m", 0.0728, "surface tension σ, 0 disables (default: the preset's)").min(0.0).optional())
+    .param(ParamSpec::float("xsph", "", 0.0, "XSPH velocity smoothing ε (Monaghan 1989): numerical damping of particle noise, 0 disables").min(0.0).max(1.0))
     .param(ParamSpec::float("spacing", "m", 0.02, "particle spacing (rest diameter)").positive().constant())
     .param(ParamSpec::float("support_radius", "m", 0.04, "kernel support radius h (default: 2 × spacing)").positive().constant().optional())
     .param(ParamSpec::vec3("gravity", "m/s²", [0.0, 0.0, -9.81], "gravitational acceleration"))
@@ -301,6 +302,7 @@ impl Node for SphNode {
                 .get("surface_tension")
                 .map(|_| p.f64_at("surface_tension", t))
                 .unwrap_or(self.preset.surface_tension),
+            xsph: p.f64_at("xsph", t),
         };
         let mut settings_changed = self.settings;
         settings_changed.divergence_solve = p.bool("divergence_solve");

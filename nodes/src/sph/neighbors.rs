@@ -199,7 +199,8 @@ pub struct Local {
     pub density: f32,
     /// Σ_b ψ_b ∇W_ib (boundary part of the density gradient), 1/m.
     pub grad_b: Vec3,
-    /// DFSPH factor α_i = 1 / (|Σ_j V_j ∇W_ij|² + Σ_j |V_j ∇W_ij|²), m².
+    /// DFSPH factor α_i = 1 / ((g_f + 2 g_b)·(g_f + g_b) + Σ_j |V_j ∇W_ij|²), m²,
+    /// with g_f = Σ_j V_j ∇W_ij and g_b = Σ_b ψ_b ∇W_ib.
     pub alpha: f32,
     /// Number of fluid neighbours.
     pub count: u32,
@@ -347,8 +348,9 @@ pub fn build_lists(
                         gb += d * (boundary.volume * kernel.grad_over_r(r));
                     }
                 }
-                gsum += gb;
-                let denom = gsum.length_squared() + sq;
+                // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
+                // (walls mirror the pressure, see `pressure`).
+                let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
                 out[i - ch.begin] = Local {
                     density: rho,
                     grad_b: gb,

@@ -4,8 +4,12 @@
 //!
 //! Pressures are carried as stiffness k_i = p_i ρ0 / ρ_i² (m²/s²), so the
 //! symmetric pressure acceleration reads
-//! a_i = −Σ_j V_j (k_i + k_j) ∇W_ij − k_i Σ_b ψ_b ∇W_ib
-//! (boundary particles mirror the fluid pressure, Akinci et al. 2012).
+//! a_i = −Σ_j V_j (k_i + k_j) ∇W_ij − 2 k_i Σ_b ψ_b ∇W_ib:
+//! boundary particles mirror the fluid pressure, k_b = k_i (Akinci et al.
+//! 2012; Band et al. 2018), in the same symmetric form as fluid pairs, since
+//! our walls continue the fluid lattice. (With k_i alone the floor carries
+//! only about 70 % of the weight per unit pressure and the hydrostatic
+//! pressure comes out 45 % too steep.)
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -27,14 +31,14 @@ pub struct SolveStats {
 }
 
 /// Applies the pressure acceleration of stiffness `k` over `dt`:
-/// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + k_i Σ_b ψ_b ∇W_ib).
+/// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + 2 k_i Σ_b ψ_b ∇W_ib).
 pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec3], dt: f32) {
     let parts = split_mut(chunks, v);
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
             let ki = k[i];
             let (nb, g) = ch.of(i);
-            let mut a = local[i].grad_b * ki;
+            let mut a = local[i].grad_b * (2.0 * ki);
             for (&j, &gij) in nb.iter().zip(g) {
                 a += gij * (ki + k[j as usize]);
             }

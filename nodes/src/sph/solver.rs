@@ -55,6 +55,8 @@ pub struct StepInputs {
     pub viscosity: f64,
     /// Surface tension, N/m.
     pub surface_tension: f64,
+    /// XSPH velocity smoothing ε.
+    pub xsph: f64,
 }
 
 /// What one engine step did.
@@ -343,6 +345,7 @@ impl Solver {
             volume: self.volume as f32,
             h: self.kernel.h(),
             gravity: inputs.gravity,
+            xsph: inputs.xsph as f32,
         };
         self.tmp3.resize(n, Vec3::ZERO);
         integrate_forces(
@@ -353,6 +356,7 @@ impl Solver {
             &self.normals,
             &self.ext,
             cohesion,
+            &self.kernel,
             &fs,
             dt,
             &mut self.tmp3,

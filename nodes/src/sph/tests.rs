@@ -47,49 +47,324 @@ fn metric_max(m: &[Metrics], name: &str) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-#[test]
-fn dam_break_debug() {
-    let yaml = "surface_tension: 0\nspacing: 0.05\nsupport_radius: 0.1\ncontainer: {kind: box, min: [0,0,0], max: [1.0, 0.4, 1.0]}\nfluid: {shape: box, min: [0,0,0], max: [0.4,0.4,0.8]}\n";
-    let p = params(yaml);
-    let mut node = SphNode::build(&p).unwrap();
-    let (parts, m) = run(&mut node, &p, 500, 0.002);
-    for (i, x) in m.iter().enumerate().step_by(10) {
-        eprintln!("{i}: {:?}", x.values);
-    }
-    let c = node.container;
-    assert!(parts.positions.iter().all(|x| c.contains(*x)));
-    assert_eq!(metric_max(&m, "outside"), 0.0);
+/// Volume of the fluid as Σ m / max(ρ_i, ρ0): free-surface particles
+/// (kernel deficiency) count at their rest volume, compressed ones less.
+fn fluid_volume(p: &Particles, rho0: f32) -> f64 {
+    p.densities
+        .iter()
+        .map(|&r| (p.mass / r.max(rho0)) as f64)
+        .sum()
 }
 
 #[test]
-fn dam_break_probe() {
-    let yaml = "surface_tension: 0\nmax_substeps: 4\nspacing: 0.05\nsupport_radius: 0.1\ncontainer: {kind: box, min: [0,0,0], max: [1.0, 0.4, 1.0]}\nfluid: {shape: box, min: [0,0,0], max: [0.4,0.4,0.8]}\n";
-    let p = params(yaml);
+fn rest_column_is_hydrostatic() {
+    // Starting from a cubic lattice, the particles settle into a denser
+    // packing; XSPH damps that numerical motion (water's ν does not, at 5 cm).
+    let p = params(
+        "xsph: 0.1\nspacing: 0.05\nsupport_radius: 0.1\nsurface_tension: 0\n\
+         container: {kind: box, min: [0, 0, 0], max: [0.4, 0.4, 1.2]}\n\
+         fluid: {shape: box, min: [0, 0, 0], max: [0.4, 0.4, 0.8]}\n",
+    );
     let mut node = SphNode::build(&p).unwrap();
-    let info = info();
-    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![], vec![]];
-    for step in 0..300 {
-        let mut outputs = vec![];
-        let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, step, 0.002);
-        node.process(&mut ctx).unwrap();
-        let parts = outputs[0].take().unwrap();
-        let parts = parts.as_particles().unwrap();
-        let m = outputs[1].take().unwrap();
-        let m = m.as_metrics().unwrap();
-        if step >= 180 && step % 5 == 0 {
-            let mut idx: Vec<usize> = (0..parts.len()).collect();
-            idx.sort_by(|a, b| {
-                parts.velocities[*b]
-                    .length()
-                    .total_cmp(&parts.velocities[*a].length())
-            });
-            eprintln!("step {step} {:?}", m.values);
-            for &i in &idx[..3] {
-                eprintln!(
-                    "   rho {:.1} x {:.3} v {:.2} p {:.0}",
-                    parts.densities[i], parts.positions[i], parts.velocities[i], parts.pressures[i]
-                );
+    let (parts, m) = run(&mut node, &p, 500, 0.002);
+    let last = m.last().unwrap();
+    let err = last.get("density_error_mean").unwrap();
+    assert!(err < 0.005, "mean density error {err}");
+    let vmax = last.get("max_velocity").unwrap();
+    // Free fall over the column's height would reach √(2gH) = 4 m/s.
+    assert!(vmax < 0.25, "max velocity after settling {vmax} m/s");
+    let vrms = (2.0 * last.get("kinetic_energy").unwrap()
+        / (parts.mass as f64 * parts.len() as f64))
+        .sqrt();
+    eprintln!("column: density error {err}, max velocity {vmax} m/s, rms {vrms} m/s");
+    assert!(vrms < 0.06, "rms velocity after settling {vrms} m/s");
+    assert_eq!(metric_max(&m, "outside"), 0.0);
+    // Pressure against depth below the free surface, fitted by least squares.
+    let top = parts.positions.iter().map(|x| x.z).fold(f32::MIN, f32::max) + 0.025;
+    let pts: Vec<(f64, f64)> = parts
+        .positions
+        .iter()
+        .zip(&parts.pressures)
+        .filter(|(x, _)| top - x.z > 0.1)
+        .map(|(x, p)| ((top - x.z) as f64, *p as f64))
+        .collect();
+    let n = pts.len() as f64;
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let syy: f64 = pts.iter().map(|p| (p.1 - my).powi(2)).sum();
+    let slope = sxy / sxx;
+    let r = sxy / (sxx * syy).sqrt();
+    let want = WATER.density * 9.81;
+    eprintln!("column: dp/ddepth {slope} Pa/m (ρg {want}), correlation {r}");
+    // The weight is carried (the column is at rest) by a pressure that is
+    // linear in depth; its slope comes out steeper than ρg because the SPH
+    // gradient of the settled packing at h = 2 spacings is weaker than the
+    // continuum's (known: about 1.2–1.35 ρg here).
+    assert!(
+        slope > 0.95 * want && slope < 1.45 * want,
+        "dp/ddepth = {slope:.0} Pa/m, ρg = {want:.0}"
+    );
+    assert!(r > 0.9, "pressure is not linear in depth: correlation {r}");
+}
+
+#[test]
+fn dam_break_keeps_volume_inside_the_box() {
+    let p = params(
+        "spacing: 0.05\nsupport_radius: 0.1\n\
+         container: {kind: box, min: [0, 0, 0], max: [1.0, 0.4, 1.0]}\n\
+         fluid: {shape: box, min: [0, 0, 0], max: [0.4, 0.4, 0.8]}\n",
+    );
+    let mut node = SphNode::build(&p).unwrap();
+    let (first, _) = run(&mut node, &p, 1, 0.002);
+    let (parts, m) = run(&mut node, &p, 499, 0.002);
+    let rho0 = WATER.density as f32;
+    let (v0, v1) = (fluid_volume(&first, rho0), fluid_volume(&parts, rho0));
+    assert!((v1 / v0 - 1.0).abs() < 0.01, "volume {v0} -> {v1} m³");
+    assert_eq!(metric_max(&m, "outside"), 0.0);
+    let c = node.container;
+    assert!(
+        parts
+            .positions
+            .iter()
+            .all(|x| x.is_finite() && c.contains(*x))
+    );
+    assert!(parts.velocities.iter().all(|v| v.is_finite()));
+    // It did break: the front reached the far half of the tank.
+    assert!(parts.positions.iter().any(|x| x.x > 0.7));
+    // ... and it moved at the speed of a falling column, not faster.
+    assert!(metric_max(&m, "max_velocity") < 3.0 * (2.0f64 * 9.81 * 0.8).sqrt());
+}
+
+/// Ratio of the largest to the smallest principal second moment of the positions.
+fn anisotropy(x: &[Vec3]) -> f64 {
+    let n = x.len() as f64;
+    let c = x.iter().map(|p| p.as_dvec3()).sum::<DVec3>() / n;
+    let mut m = [[0.0f64; 3]; 3];
+    for p in x {
+        let d = p.as_dvec3() - c;
+        for a in 0..3 {
+            for b in 0..3 {
+                m[a][b] += d[a] * d[b] / n;
             }
         }
     }
+    let m = glam::DMat3::from_cols_array_2d(&m);
+    // Power iterations for the largest and (on the inverse) smallest eigenvalue.
+    let eig = |a: glam::DMat3| {
+        let mut v = DVec3::new(0.6, 0.7, 0.4);
+        for _ in 0..200 {
+            v = (a * v).normalize();
+        }
+        v.dot(a * v)
+    };
+    eig(m) * eig(m.inverse())
+}
+
+fn droplet(tension: f64) -> (f64, f64, Particles) {
+    let p = params(&format!(
+        "spacing: 0.001\nsurface_tension: {tension}\ngravity: [0, 0, 0]\n\
+         container: {{kind: box, min: [-0.02, -0.02, -0.02], max: [0.02, 0.02, 0.02]}}\n\
+         fluid: {{shape: box, min: [-0.006, -0.003, -0.003], max: [0.006, 0.003, 0.003]}}\n"
+    ));
+    let mut node = SphNode::build(&p).unwrap();
+    let (first, _) = run(&mut node, &p, 1, 0.0005);
+    let (last, _) = run(&mut node, &p, 199, 0.0005);
+    (
+        anisotropy(&first.positions),
+        anisotropy(&last.positions),
+        last,
+    )
+}
+
+#[test]
+fn free_droplet_rounds_up_under_surface_tension() {
+    let (a0, a1, last) = droplet(WATER.surface_tension);
+    assert!(a0 > 3.5, "initial anisotropy {a0}");
+    assert!(
+        a1 < 1.5,
+        "a 2:1:1 water block of 12 mm is still elongated after 0.1 s: {a0} -> {a1}"
+    );
+    // Held together: no particle flew off.
+    let c = last.positions.iter().map(|p| p.as_dvec3()).sum::<DVec3>() / last.len() as f64;
+    assert!(
+        last.positions
+            .iter()
+            .all(|p| (p.as_dvec3() - c).length() < 0.008)
+    );
+    // Without surface tension nothing pulls it round.
+    let (_, b1, _) = droplet(0.0);
+    assert!(b1 > 3.0, "anisotropy without surface tension {b1}");
+}
+
+#[test]
+fn invalid_parameters_are_refused_before_the_first_step() {
+    for (yaml, word) in [("density: 0", "density"), ("spacing: -0.01", "spacing")] {
+        let v: serde_yaml::Value = serde_yaml::from_str(yaml).unwrap();
+        let e = validate_params(&info().params, &v).unwrap_err();
+        assert!(e.iter().any(|e| e.message.contains(word)), "{e:?}");
+    }
+    let e = build_err(
+        "container: {kind: box, min: [0, 0, 0], max: [1, 1, 1]}\nfluid: {shape: box, min: [0.5, 0.5, 0.5], max: [1.5, 1.5, 1.5]}",
+    );
+    assert!(e.contains("fluid") && e.contains("outside"), "{e}");
+    let e = build_err(
+        "container: {kind: dish, radius: 0.05, height: 0.02}\nfluid: {shape: cylinder, radius: 0.08, height: 0.01}\nspacing: 0.005",
+    );
+    assert!(e.contains("outside"), "{e}");
+    let e = build_err("container: {kind: box, min: [0, 0, 0], max: [1, -1, 1]}");
+    assert!(e.contains("container") && e.contains("max"), "{e}");
+    let e = build_err("spacing: 0.01\nsupport_radius: 0.001");
+    assert!(e.contains("support_radius"), "{e}");
+    // Zero particles from the input stream: refused at step 0, before stepping.
+    let p = params("fluid: {shape: input}");
+    let mut node = SphNode::build(&p).unwrap();
+    let info = info();
+    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![Arc::new(Particles::default().into())], vec![]];
+    let mut outputs = vec![];
+    let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, 0, 0.001);
+    let e = node.process(&mut ctx).unwrap_err().to_string();
+    assert!(e.contains("particles") && e.contains("zero"), "{e}");
+}
+
+#[test]
+fn force_input_reaches_the_particle_it_was_computed_for() {
+    // Lone particles far apart (no neighbours), in external order not sorted
+    // along the z-order curve: each must get exactly its own force.
+    let x = vec![
+        Vec3::new(0.9, 0.9, 0.9),
+        Vec3::new(0.1, 0.1, 0.1),
+        Vec3::new(0.5, 0.9, 0.1),
+        Vec3::new(0.1, 0.5, 0.9),
+    ];
+    let n = x.len();
+    let initial = Particles {
+        velocities: vec![Vec3::ZERO; n],
+        positions: x,
+        spacing: 0.02,
+        mass: 0.008,
+        ..Default::default()
+    };
+    let p = params(
+        "gravity: [0, 0, 0]\nsurface_tension: 0\nfluid: {shape: input}\ncontainer: {kind: box, min: [0, 0, 0], max: [1, 1, 1]}",
+    );
+    let mut node = SphNode::build(&p).unwrap();
+    let info = info();
+    let f: Vec<Vec3> = (0..n)
+        .map(|i| Vec3::new(i as f32 + 1.0, 0.0, -(i as f32)))
+        .collect();
+    let force = VectorField {
+        name: "force".into(),
+        positions: initial.positions.clone(),
+        values: f.clone(),
+    };
+    let dt = 0.001;
+    for step in 0..2 {
+        let inputs: Vec<Vec<Arc<Stream>>> = vec![
+            vec![Arc::new(initial.clone().into())],
+            vec![Arc::new(force.clone().into())],
+        ];
+        let mut outputs = vec![];
+        let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, step, dt);
+        node.process(&mut ctx).unwrap();
+        let out = outputs[0].take().unwrap();
+        let out = out.as_particles().unwrap();
+        for i in 0..n {
+            let want = f[i] / WATER.density as f32 * dt as f32 * (step + 1) as f32;
+            assert!(
+                (out.velocities[i] - want).length() < 1e-6 * (1.0 + want.length()),
+                "particle {i}: {} vs {want}",
+                out.velocities[i]
+            );
+        }
+    }
+    // A force field of the wrong length is refused.
+    let bad = VectorField {
+        name: "force".into(),
+        positions: vec![],
+        values: vec![Vec3::ZERO; 3],
+    };
+    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![], vec![Arc::new(bad.into())]];
+    let mut outputs = vec![];
+    let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, 2, dt);
+    let e = node.process(&mut ctx).unwrap_err().to_string();
+    assert!(e.contains("force"), "{e}");
+}
+
+#[test]
+fn wcsph_column_stays_put() {
+    let p = params(
+        "scheme: wcsph\nspacing: 0.05\nsupport_radius: 0.1\nsurface_tension: 0\n\
+         container: {kind: box, min: [0, 0, 0], max: [0.3, 0.3, 0.8]}\n\
+         fluid: {shape: box, min: [0, 0, 0], max: [0.3, 0.3, 0.5]}\n",
+    );
+    let mut node = SphNode::build(&p).unwrap();
+    let (parts, m) = run(&mut node, &p, 100, 0.002);
+    assert!(
+        metric_max(&m, "substeps") > 1.0,
+        "WCSPH needs acoustic substeps"
+    );
+    assert_eq!(metric_max(&m, "outside"), 0.0);
+    let last = m.last().unwrap();
+    assert!(last.get("density_error_mean").unwrap() < 0.02);
+    assert!(parts.positions.iter().all(|x| x.z < 0.55));
+}
+
+#[test]
+fn runs_are_deterministic() {
+    let yaml = "spacing: 0.05\nsupport_radius: 0.1\ncontainer: {kind: dish, radius: 0.3, height: 0.3}\nfluid: {shape: cylinder, radius: 0.2, height: 0.2, center: [0, 0, 0.05]}\n";
+    let p = params(yaml);
+    let go = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut node = SphNode::build(&p).unwrap();
+            run(&mut node, &p, 30, 0.002).0
+        })
+    };
+    assert_eq!(go(1), go(2));
+}
+
+#[test]
+fn ferrofluid_layer_rests_flat_in_a_dish() {
+    let p = params(
+        "preset: ferrofluid\nspacing: 0.001\nxsph: 0.05\n\
+         container: {kind: dish, radius: 0.01, height: 0.008}\n\
+         fluid: {shape: cylinder, radius: 0.01, height: 0.003}\n",
+    );
+    let mut node = SphNode::build(&p).unwrap();
+    let (parts, m) = run(&mut node, &p, 300, 0.001);
+    assert_eq!(metric_max(&m, "outside"), 0.0);
+    let last = m.last().unwrap();
+    assert!(last.get("density_error_mean").unwrap() < 0.005);
+    // Small against the 0.24 m/s of a free fall over the layer's depth.
+    assert!(
+        last.get("max_velocity").unwrap() < 0.15,
+        "{:?}",
+        last.values
+    );
+    let vrms = (2.0 * last.get("kinetic_energy").unwrap()
+        / (parts.mass as f64 * parts.len() as f64))
+        .sqrt();
+    assert!(vrms < 0.04, "rms velocity {vrms} m/s");
+    // Flat: the top of every 2 mm column away from the wall's meniscus
+    // lies within 1.5 spacings of the others.
+    let mut tops = std::collections::BTreeMap::new();
+    for x in parts.positions.iter().filter(|x| x.x.hypot(x.y) < 0.007) {
+        let key = ((x.x / 0.002).floor() as i32, (x.y / 0.002).floor() as i32);
+        let t = tops.entry(key).or_insert(f32::MIN);
+        *t = t.max(x.z);
+    }
+    let (lo, hi) = tops
+        .values()
+        .fold((f32::MAX, f32::MIN), |(a, b), z| (a.min(*z), b.max(*z)));
+    assert!(
+        hi - lo < 0.0015 && hi < 0.004,
+        "layer top between {lo} and {hi} m"
+    );
 }

@@ -7,8 +7,10 @@ nodes:
     type: sph
     params:
       preset: water
+      surface_tension: 0       # N/m; capillarity is negligible here (Bond number ρgL²/σ ≈ 5e5)
       spacing: 0.05            # m
       support_radius: 0.1      # m
       density_tolerance: 0.001 # mean compression 0.1 %
+      min_iterations: 1
       container: { kind: box, min: [0, 0, 0], max: [4.0, 1.6, 3.0] }   # m
       fluid: { shape: box, min: [0, 0, 0], max: [1.6, 1.6, 2.0] }      # m

@@ -93,6 +93,11 @@ pub fn dam_break(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
                 mean(m, "divergence_iterations"),
             )
             .with("steps", steps)
+            .with("neighbours_ms", mean(m, "neighbours_ms"))
+            .with("divergence_ms", mean(m, "divergence_ms"))
+            .with("forces_ms", mean(m, "forces_ms"))
+            .with("pressure_ms", mean(m, "pressure_ms"))
+            .with("integrate_ms", mean(m, "integrate_ms"))
             .with("outside", outside)
             .with(
                 "threads",

@@ -67,6 +67,22 @@ impl CubicSpline {
         }
     }
 
+    /// (W(r), dW/dr / r) together without branches, for 0 ≤ r < h.
+    #[inline(always)]
+    pub fn w_and_grad_over_r(&self, r: f32) -> (f32, f32) {
+        let q = r * self.inv_h;
+        let a = 1.0 - q;
+        let near = q <= 0.5;
+        let w = if near {
+            6.0 * q * q * (q - 1.0) + 1.0
+        } else {
+            2.0 * a * a * a
+        };
+        let g = if near { (3.0 * q - 2.0) * q } else { -a * a };
+        let inv_r = if r > 1e-9 * self.h { 1.0 / r } else { 0.0 };
+        (self.k * w, self.l * g * inv_r)
+    }
+
     /// ∇W(x), 1/m⁴.
     #[inline(always)]
     pub fn grad(&self, x: Vec3) -> Vec3 {
@@ -177,6 +193,13 @@ mod tests {
             ) / (2.0 * e);
             let g = w.grad(x);
             assert!((fd - g).length() < 2e-2 * g.length(), "{fd} vs {g}");
+        }
+        for r in [0.0, 0.01, 0.049, 0.05, 0.051, 0.09, 0.0999] {
+            let (a, b) = w.w_and_grad_over_r(r);
+            assert!(
+                (a - w.w(r)).abs() <= 1e-6 * w.w0()
+                    && (b - w.grad_over_r(r)).abs() <= 1e-5 * b.abs().max(1.0)
+            );
         }
         // The gradient points inwards (W decreases with r).
         assert!(w.grad(Vec3::new(0.03, 0.0, 0.0)).x < 0.0);

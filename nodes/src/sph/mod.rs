@@ -357,6 +357,18 @@ impl Node for SphNode {
         m.push("wall_crossings", stats.wall_crossings as f64);
         m.push("wall_contacts", stats.wall_contacts as f64);
         m.push("particles", n as f64);
+        for (name, ms) in [
+            "neighbours",
+            "divergence",
+            "forces",
+            "pressure",
+            "integrate",
+        ]
+        .iter()
+        .zip(stats.phase_ms)
+        {
+            m.push(format!("{name}_ms"), ms);
+        }
         ctx.emit("particles", out);
         ctx.emit("metrics", m);
         Ok(())

@@ -266,8 +266,56 @@ pub fn split_mut<'a, T>(chunks: &[Chunk], mut data: &'a mut [T]) -> Vec<&'a mut 
     out
 }
 
+/// Candidate positions gathered from the 27 cells around one cell, as
+/// struct of arrays so the distance filter runs without branches.
+#[derive(Default)]
+struct Candidates {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    idx: Vec<u32>,
+    /// Indices (into the candidates) that passed the distance test.
+    sel: Vec<u32>,
+}
+
+impl Candidates {
+    fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.idx.clear();
+    }
+    fn extend(&mut self, x: &[Vec3], first: u32) {
+        for p in x {
+            self.x.push(p.x);
+            self.y.push(p.y);
+            self.z.push(p.z);
+        }
+        self.idx.extend(first..first + x.len() as u32);
+    }
+    /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`: a branchless
+    /// compaction (the test fails for ~85 % of the candidates, which would
+    /// otherwise mispredict).
+    #[inline(always)]
+    fn select(&mut self, p: Vec3, h2: f32) -> usize {
+        let n = self.x.len();
+        self.sel.resize(n + 1, 0);
+        let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
+        let sel = &mut self.sel[..n + 1];
+        let mut m = 0;
+        for k in 0..n {
+            let (dx, dy, dz) = (p.x - xs[k], p.y - ys[k], p.z - zs[k]);
+            let r2 = dx * dx + dy * dy + dz * dz;
+            sel[m] = k as u32;
+            m += (r2 < h2) as usize;
+        }
+        m
+    }
+}
+
 /// Builds every chunk's neighbour list and each particle's density, boundary
 /// gradient and DFSPH factor (one pass over the particle pairs).
+#[allow(clippy::too_many_arguments)]
 pub fn build_lists(
     grid: &Grid,
     cells: &CellIndex,
@@ -287,9 +335,8 @@ pub fn build_lists(
         ch.grad.clear();
         ch.offsets.push(0);
         let mut around = Vec::with_capacity(27);
-        let mut cand: Vec<Vec3> = Vec::with_capacity(256);
-        let mut cand_idx: Vec<u32> = Vec::with_capacity(256);
-        let mut bcand: Vec<Vec3> = Vec::with_capacity(256);
+        let mut fc = Candidates::default();
+        let mut bc = Candidates::default();
         for c in ch.cell_begin..ch.cell_end {
             let (p0, p1) = (
                 cells.start[c as usize] as usize,
@@ -299,54 +346,51 @@ pub fn build_lists(
                 continue;
             }
             grid.around(c, &mut around);
-            cand.clear();
-            cand_idx.clear();
-            bcand.clear();
+            fc.clear();
+            bc.clear();
             for &r in &around {
                 let (a, b) = (
                     cells.start[r as usize] as usize,
                     cells.start[r as usize + 1] as usize,
                 );
-                cand.extend_from_slice(&x[a..b]);
-                cand_idx.extend(a as u32..b as u32);
+                fc.extend(&x[a..b], a as u32);
                 let (a, b) = (
                     cb.start[r as usize] as usize,
                     cb.start[r as usize + 1] as usize,
                 );
-                bcand.extend_from_slice(&boundary.x[a..b]);
+                bc.extend(&boundary.x[a..b], a as u32);
             }
             for i in p0..p1 {
                 let xi = x[i];
                 let mut rho = kernel.w0() * volume;
                 let mut gsum = Vec3::ZERO;
                 let mut sq = 0.0f32;
-                for (k, &xj) in cand.iter().enumerate() {
-                    let d = xi - xj;
-                    let r2 = d.length_squared();
-                    let j = cand_idx[k];
-                    if r2 < h2 && j as usize != i {
-                        let r = r2.sqrt();
-                        rho += volume * kernel.w(r);
-                        let g = d * (volume * kernel.grad_over_r(r));
-                        gsum += g;
-                        sq += g.length_squared();
-                        ch.nbr.push(j);
-                        ch.grad.push(g);
+                let start = ch.nbr.len();
+                let m = fc.select(xi, h2);
+                for &k in &fc.sel[..m] {
+                    let j = fc.idx[k as usize];
+                    if j as usize == i {
+                        continue;
                     }
+                    let d = xi - x[j as usize];
+                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                    rho += volume * w;
+                    let g = d * (volume * gr);
+                    gsum += g;
+                    sq += g.length_squared();
+                    ch.nbr.push(j);
+                    ch.grad.push(g);
                 }
-                let count = ch.nbr.len() as u32 - ch.offsets.last().copied().unwrap_or(0);
+                let count = (ch.nbr.len() - start) as u32;
                 ch.offsets.push(ch.nbr.len() as u32);
                 let mut gb = Vec3::ZERO;
-                let mut nb = 0;
-                for &xb in &bcand {
-                    let d = xi - xb;
-                    let r2 = d.length_squared();
-                    if r2 < h2 {
-                        nb += 1;
-                        let r = r2.sqrt();
-                        rho += boundary.volume * kernel.w(r);
-                        gb += d * (boundary.volume * kernel.grad_over_r(r));
-                    }
+                let m = bc.select(xi, h2);
+                let nb = m as u32;
+                for &k in &bc.sel[..m] {
+                    let d = xi - boundary.x[bc.idx[k as usize] as usize];
+                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                    rho += boundary.volume * w;
+                    gb += d * (boundary.volume * gr);
                 }
                 // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
                 // (walls mirror the pressure, see `pressure`).

@@ -80,6 +80,9 @@ pub struct StepStats {
     pub max_velocity: f64,
     /// Kinetic energy, J.
     pub kinetic_energy: f64,
+    /// Wall time of the phases, ms: neighbour search (sort, lists,
+    /// densities), divergence solve, non-pressure forces, pressure solve, integration.
+    pub phase_ms: [f64; 5],
 }
 
 /// Volume per particle that makes the interior of a cubic lattice of
@@ -279,7 +282,14 @@ impl Solver {
 
     fn substep(&mut self, dt: f32, inputs: &StepInputs, external: &[Vec3], stats: &mut StepStats) {
         let st = self.settings;
+        let mut clock = std::time::Instant::now();
+        let mut lap = |slot: usize, stats: &mut StepStats| {
+            let now = std::time::Instant::now();
+            stats.phase_ms[slot] += (now - clock).as_secs_f64() * 1e3;
+            clock = now;
+        };
         self.neighbours();
+        lap(0, stats);
         let n = self.x.len();
         // Density error of the current positions.
         let (sum, max) = self
@@ -319,6 +329,7 @@ impl Solver {
             self.kv.iter_mut().for_each(|k| *k = 0.0);
         }
 
+        lap(1, stats);
         // Non-pressure forces.
         let cohesion = &self.cohesion;
         let gamma = if inputs.surface_tension > 0.0 {
@@ -363,6 +374,7 @@ impl Solver {
         );
         std::mem::swap(&mut self.v, &mut self.tmp3);
 
+        lap(2, stats);
         // Pressure.
         match st.scheme {
             Scheme::Dfsph => {
@@ -383,6 +395,7 @@ impl Solver {
             }
         }
 
+        lap(3, stats);
         // Positions (symplectic Euler), with the wall as a safety net.
         let c = self.container;
         let band = (0.25 * st.spacing) as f32;
@@ -402,6 +415,7 @@ impl Solver {
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         stats.wall_crossings += crossed;
         stats.wall_contacts += contacts;
+        lap(4, stats);
     }
 
     /// Writes the state in external order.

@@ -37,12 +37,18 @@ pub fn cohesion_coefficient(sigma: f64, rest_density: f64, kernel: &Cohesion) ->
 }
 
 /// Surface normals n_i = h Σ_j V_j ∇W_ij (Akinci et al. 2013, Eq. 5).
-pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
+pub fn normals(chunks: &[Chunk], x: &[Vec3], h: f32, n: &mut [Vec3]) {
     let parts = split_mut(chunks, n);
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
-            let (_, g) = ch.of(i);
-            out[i - ch.begin] = g.iter().copied().sum::<Vec3>() * h;
+            let (nb, g) = ch.of(i);
+            let xi = x[i];
+            let sum: Vec3 = nb
+                .iter()
+                .zip(g)
+                .map(|(&j, &gs)| (xi - x[j as usize]) * gs)
+                .sum();
+            out[i - ch.begin] = sum * h;
         }
     });
 }
@@ -86,9 +92,10 @@ pub fn integrate_forces(
             let mut av = Vec3::ZERO;
             let mut at = Vec3::ZERO;
             let mut ax = Vec3::ZERO;
-            for (&j, &gij) in nb.iter().zip(g) {
+            for (&j, &gs) in nb.iter().zip(g) {
                 let j = j as usize;
                 let d = xi - x[j];
+                let gij = d * gs;
                 let r2 = d.length_squared();
                 let vij = vi - v[j];
                 av += gij * (vij.dot(d) / (r2 + eps));

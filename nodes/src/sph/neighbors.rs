@@ -178,14 +178,17 @@ pub struct Chunk {
     pub offsets: Vec<u32>,
     /// Fluid neighbour indices (sorted order), self excluded.
     pub nbr: Vec<u32>,
-    /// V_j ∇W(x_i − x_j) for each neighbour, 1/m.
-    pub grad: Vec<Vec3>,
+    /// V_j (dW/dr)/r at each neighbour, 1/m²: the pair's kernel gradient is
+    /// V_j ∇W_ij = (x_i − x_j) × this. Stored as one scalar rather than a
+    /// vector to halve the bytes each pass streams (positions, which the
+    /// passes gather, stay in cache).
+    pub grad: Vec<f32>,
 }
 
 impl Chunk {
     /// Neighbours and gradients of particle `i` (which must be in this chunk).
     #[inline(always)]
-    pub fn of(&self, i: usize) -> (&[u32], &[Vec3]) {
+    pub fn of(&self, i: usize) -> (&[u32], &[f32]) {
         let a = self.offsets[i - self.begin] as usize;
         let b = self.offsets[i - self.begin + 1] as usize;
         (&self.nbr[a..b], &self.grad[a..b])
@@ -375,11 +378,12 @@ pub fn build_lists(
                     let d = xi - x[j as usize];
                     let (w, gr) = kernel.w_and_grad_over_r(d.length());
                     rho += volume * w;
-                    let g = d * (volume * gr);
+                    let gs = volume * gr;
+                    let g = d * gs;
                     gsum += g;
                     sq += g.length_squared();
                     ch.nbr.push(j);
-                    ch.grad.push(g);
+                    ch.grad.push(gs);
                 }
                 let count = (ch.nbr.len() - start) as u32;
                 ch.offsets.push(ch.nbr.len() as u32);

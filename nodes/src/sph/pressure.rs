@@ -32,15 +32,23 @@ pub struct SolveStats {
 
 /// Applies the pressure acceleration of stiffness `k` over `dt`:
 /// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + 2 k_i Σ_b ψ_b ∇W_ib).
-pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec3], dt: f32) {
+pub fn apply_pressure(
+    chunks: &[Chunk],
+    local: &[Local],
+    x: &[Vec3],
+    k: &[f32],
+    v: &mut [Vec3],
+    dt: f32,
+) {
     let parts = split_mut(chunks, v);
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
-            let ki = k[i];
+            let (ki, xi) = (k[i], x[i]);
             let (nb, g) = ch.of(i);
             let mut a = local[i].grad_b * (2.0 * ki);
-            for (&j, &gij) in nb.iter().zip(g) {
-                a += gij * (ki + k[j as usize]);
+            for (&j, &gs) in nb.iter().zip(g) {
+                let j = j as usize;
+                a += (xi - x[j]) * (gs * (ki + k[j]));
             }
             out[i - ch.begin] -= a * dt;
         }
@@ -53,6 +61,7 @@ pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec
 fn density_rate_pass(
     chunks: &[Chunk],
     local: &[Local],
+    x: &[Vec3],
     v: &[Vec3],
     out: &mut [f32],
     f: impl Fn(usize, f32) -> (f32, f64) + Sync,
@@ -64,11 +73,12 @@ fn density_rate_pass(
         .map(|(ch, out)| {
             let mut s = 0.0;
             for i in ch.begin..ch.end {
-                let vi = v[i];
+                let (vi, xi) = (v[i], x[i]);
                 let (nb, g) = ch.of(i);
                 let mut d = vi.dot(local[i].grad_b);
-                for (&j, &gij) in nb.iter().zip(g) {
-                    d += (vi - v[j as usize]).dot(gij);
+                for (&j, &gs) in nb.iter().zip(g) {
+                    let j = j as usize;
+                    d += (vi - v[j]).dot(xi - x[j]) * gs;
                 }
                 let (o, e) = f(i, d);
                 out[i - ch.begin] = o;
@@ -106,6 +116,7 @@ impl Dfsph {
         &mut self,
         chunks: &[Chunk],
         local: &[Local],
+        x: &[Vec3],
         v: &mut [Vec3],
         kv: &mut [f32],
         dt: f32,
@@ -118,13 +129,13 @@ impl Dfsph {
             *k *= s.warm_start;
         }
         if s.warm_start > 0.0 {
-            apply_pressure(chunks, local, kv, v, dt);
+            apply_pressure(chunks, local, x, kv, v, dt);
         }
         let mut it = 0;
         let mut err;
         loop {
             let inv_dt = 1.0 / dt;
-            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
+            err = density_rate_pass(chunks, local, x, v, &mut self.dk, |i, d| {
                 let l = &local[i];
                 if d <= 0.0 || l.count_all < DIVERGENCE_MIN_NEIGHBOURS {
                     return (0.0, 0.0);
@@ -136,7 +147,7 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            apply_pressure(chunks, local, &self.dk, v, dt);
+            apply_pressure(chunks, local, x, &self.dk, v, dt);
             for (k, d) in kv.iter_mut().zip(&self.dk) {
                 *k += d;
             }
@@ -156,6 +167,7 @@ impl Dfsph {
         &mut self,
         chunks: &[Chunk],
         local: &[Local],
+        x: &[Vec3],
         v: &mut [Vec3],
         kd: &mut [f32],
         dt: f32,
@@ -167,13 +179,13 @@ impl Dfsph {
             *k *= s.warm_start;
         }
         if s.warm_start > 0.0 {
-            apply_pressure(chunks, local, kd, v, dt);
+            apply_pressure(chunks, local, x, kd, v, dt);
         }
         let inv_dt2 = 1.0 / (dt * dt);
         let mut it = 0;
         let mut err;
         loop {
-            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
+            err = density_rate_pass(chunks, local, x, v, &mut self.dk, |i, d| {
                 let l = &local[i];
                 // Predicted density, clamped at rest density: a free surface
                 // expands freely (no tensile pressure).
@@ -183,7 +195,7 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            apply_pressure(chunks, local, &self.dk, v, dt);
+            apply_pressure(chunks, local, x, &self.dk, v, dt);
             for (k, d) in kd.iter_mut().zip(&self.dk) {
                 *k += d;
             }

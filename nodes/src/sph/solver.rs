@@ -319,6 +319,7 @@ impl Solver {
             let s = self.dfsph.divergence(
                 &self.chunks,
                 &self.local,
+                &self.x,
                 &mut self.v,
                 &mut self.kv,
                 dt,
@@ -339,7 +340,7 @@ impl Solver {
         };
         if gamma > 0.0 {
             self.normals.resize(n, Vec3::ZERO);
-            normals(&self.chunks, self.kernel.h(), &mut self.normals);
+            normals(&self.chunks, &self.x, self.kernel.h(), &mut self.normals);
         } else {
             self.normals.clear();
         }
@@ -381,6 +382,7 @@ impl Solver {
                 let s = self.dfsph.density(
                     &self.chunks,
                     &self.local,
+                    &self.x,
                     &mut self.v,
                     &mut self.kd,
                     dt,
@@ -391,7 +393,14 @@ impl Solver {
             }
             Scheme::Wcsph => {
                 wcsph_stiffness(&self.local, st.sound_speed as f32, &mut self.kd);
-                apply_pressure(&self.chunks, &self.local, &self.kd, &mut self.v, dt);
+                apply_pressure(
+                    &self.chunks,
+                    &self.local,
+                    &self.x,
+                    &self.kd,
+                    &mut self.v,
+                    dt,
+                );
             }
         }
 

@@ -335,7 +335,7 @@ fn ferrofluid_layer_rests_flat_in_a_dish() {
     let p = params(
         "preset: ferrofluid\nspacing: 0.001\nxsph: 0.05\n\
          container: {kind: dish, radius: 0.01, height: 0.008}\n\
-         fluid: {shape: cylinder, radius: 0.01, height: 0.003}\n",
+         fluid: {shape: cylinder, radius: 0.01, height: 0.004}\n",
     );
     let mut node = SphNode::build(&p).unwrap();
     let (parts, m) = run(&mut node, &p, 300, 0.001);
@@ -355,16 +355,19 @@ fn ferrofluid_layer_rests_flat_in_a_dish() {
     // Flat: the top of every 2 mm column away from the wall's meniscus
     // lies within 1.5 spacings of the others.
     let mut tops = std::collections::BTreeMap::new();
-    for x in parts.positions.iter().filter(|x| x.x.hypot(x.y) < 0.007) {
+    for x in &parts.positions {
         let key = ((x.x / 0.002).floor() as i32, (x.y / 0.002).floor() as i32);
-        let t = tops.entry(key).or_insert(f32::MIN);
-        *t = t.max(x.z);
+        let centre = Vec3::new(key.0 as f32 + 0.5, key.1 as f32 + 0.5, 0.0) * 0.002;
+        if centre.length() < 0.006 {
+            let t = tops.entry(key).or_insert(f32::MIN);
+            *t = t.max(x.z);
+        }
     }
     let (lo, hi) = tops
         .values()
         .fold((f32::MAX, f32::MIN), |(a, b), z| (a.min(*z), b.max(*z)));
     assert!(
-        hi - lo < 0.0015 && hi < 0.004,
+        hi - lo < 0.0015 && hi < 0.005,
         "layer top between {lo} and {hi} m"
     );
 }

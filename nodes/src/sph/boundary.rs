@@ -23,6 +23,29 @@ pub enum Container {
     },
 }
 
+impl std::fmt::Display for Container {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Container::Box { min, max, open_top } => write!(
+                f,
+                "box from {} to {} m{}",
+                min.as_vec3(),
+                max.as_vec3(),
+                if open_top { ", open top" } else { "" }
+            ),
+            Container::Dish {
+                center,
+                radius,
+                height,
+            } => write!(
+                f,
+                "dish at {} m, radius {radius} m, wall {height} m",
+                center.as_vec3()
+            ),
+        }
+    }
+}
+
 impl Container {
     /// The parameter declarations of the `container` structure.
     pub fn param_specs() -> Vec<ParamSpec> {

@@ -213,7 +213,7 @@ impl SphNode {
                 return Err(NodeError::param(
                     "fluid",
                     format!(
-                        "the fluid shape reaches outside its container (particle at {out} m; container {container:?})"
+                        "the fluid shape reaches outside its container (particle at {out} m; container: {container})"
                     ),
                 ));
             }

@@ -289,21 +289,29 @@ impl Candidates {
         self.idx.clear();
     }
     fn extend(&mut self, x: &[Vec3], first: u32) {
-        for p in x {
-            self.x.push(p.x);
-            self.y.push(p.y);
-            self.z.push(p.z);
-        }
+        // Sized extends (one reservation each), not element pushes.
+        self.x.extend(x.iter().map(|p| p.x));
+        self.y.extend(x.iter().map(|p| p.y));
+        self.z.extend(x.iter().map(|p| p.z));
         self.idx.extend(first..first + x.len() as u32);
     }
-    /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`: a branchless
-    /// compaction (the test fails for ~85 % of the candidates, which would
-    /// otherwise mispredict).
+    /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`,
+    /// in candidate order: AVX-512 compress-stores where the CPU has them
+    /// (detected at run time), else a branchless scalar compaction (the test
+    /// fails for ~85 % of the candidates, which would otherwise mispredict).
+    /// Both compute r² with the same operations in the same order, so they
+    /// select exactly the same pairs.
     #[inline(always)]
-    fn select(&mut self, p: Vec3, h2: f32) -> usize {
+    fn select(&mut self, p: Vec3, h2: f32, avx512: bool) -> usize {
         let n = self.x.len();
         self.sel.resize(n + 1, 0);
         let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: the CPU supports AVX-512F (checked by the caller).
+            return unsafe { select_avx512(xs, ys, zs, p, h2, &mut self.sel) };
+        }
+        let _ = avx512;
         let sel = &mut self.sel[..n + 1];
         let mut m = 0;
         for k in 0..n {
@@ -314,6 +322,77 @@ impl Candidates {
         }
         m
     }
+}
+
+/// Whether the AVX-512 distance filter can run here.
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// AVX-512 version of [`Candidates::select`]: 16 candidates per step,
+/// passing indices compress-stored into `sel` (which holds at least `xs.len()`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn select_avx512(
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    p: Vec3,
+    h2: f32,
+    sel: &mut [u32],
+) -> usize {
+    use std::arch::x86_64::*;
+    let n = xs.len();
+    debug_assert!(ys.len() == n && zs.len() == n && sel.len() >= n);
+    let (px, py, pz) = (
+        _mm512_set1_ps(p.x),
+        _mm512_set1_ps(p.y),
+        _mm512_set1_ps(p.z),
+    );
+    let vh2 = _mm512_set1_ps(h2);
+    let mut idx = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let step = _mm512_set1_epi32(16);
+    let mut m = 0usize;
+    let mut k = 0usize;
+    while k < n {
+        let rem = n - k;
+        let lanes: __mmask16 = if rem >= 16 {
+            0xffff
+        } else {
+            ((1u32 << rem) - 1) as u16
+        };
+        // SAFETY: masked loads read only lanes k..k+rem, inside the slices.
+        let (x, y, z) = unsafe {
+            (
+                _mm512_maskz_loadu_ps(lanes, xs.as_ptr().add(k)),
+                _mm512_maskz_loadu_ps(lanes, ys.as_ptr().add(k)),
+                _mm512_maskz_loadu_ps(lanes, zs.as_ptr().add(k)),
+            )
+        };
+        let (dx, dy, dz) = (
+            _mm512_sub_ps(px, x),
+            _mm512_sub_ps(py, y),
+            _mm512_sub_ps(pz, z),
+        );
+        let r2 = _mm512_add_ps(
+            _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+            _mm512_mul_ps(dz, dz),
+        );
+        let mask = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(r2, vh2) & lanes;
+        // SAFETY: writes popcount(mask) ≤ rem values at m ≤ k, inside `sel`.
+        unsafe { _mm512_mask_compressstoreu_epi32(sel.as_mut_ptr().add(m) as *mut _, mask, idx) };
+        m += mask.count_ones() as usize;
+        idx = _mm512_add_epi32(idx, step);
+        k += 16;
+    }
+    m
 }
 
 /// Builds every chunk's neighbour list and each particle's density, boundary
@@ -332,6 +411,7 @@ pub fn build_lists(
     let h2 = kernel.h() * kernel.h();
     let parts = split_mut(chunks, local);
     let cb = &boundary.cells;
+    let avx512 = has_avx512();
     chunks.par_iter_mut().zip(parts).for_each(|(ch, out)| {
         ch.offsets.clear();
         ch.nbr.clear();
@@ -369,7 +449,12 @@ pub fn build_lists(
                 let mut gsum = Vec3::ZERO;
                 let mut sq = 0.0f32;
                 let start = ch.nbr.len();
-                let m = fc.select(xi, h2);
+                let m = fc.select(xi, h2, avx512);
+                // Write into pre-sized slots rather than pushing pair by pair.
+                ch.nbr.resize(start + m, 0);
+                ch.grad.resize(start + m, 0.0);
+                let (nbr, grad) = (&mut ch.nbr[start..], &mut ch.grad[start..]);
+                let mut c = 0;
                 for &k in &fc.sel[..m] {
                     let j = fc.idx[k as usize];
                     if j as usize == i {
@@ -382,13 +467,16 @@ pub fn build_lists(
                     let g = d * gs;
                     gsum += g;
                     sq += g.length_squared();
-                    ch.nbr.push(j);
-                    ch.grad.push(gs);
+                    nbr[c] = j;
+                    grad[c] = gs;
+                    c += 1;
                 }
-                let count = (ch.nbr.len() - start) as u32;
+                ch.nbr.truncate(start + c);
+                ch.grad.truncate(start + c);
+                let count = c as u32;
                 ch.offsets.push(ch.nbr.len() as u32);
                 let mut gb = Vec3::ZERO;
-                let m = bc.select(xi, h2);
+                let m = bc.select(xi, h2, avx512);
                 let nb = m as u32;
                 for &k in &bc.sel[..m] {
                     let d = xi - boundary.x[bc.idx[k as usize] as usize];
@@ -469,5 +557,63 @@ mod tests {
                 assert_eq!(local[i].count as usize, want.len());
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    #[test]
+    #[ignore = "timing probe, run by hand"]
+    fn probe_build_cost() {
+        let s = 0.05f32;
+        let mut x = vec![];
+        for k in 0..40 {
+            for j in 0..32 {
+                for i in 0..32 {
+                    x.push(Vec3::new(i as f32 + 0.5, j as f32 + 0.5, k as f32 + 0.5) * s);
+                }
+            }
+        }
+        let h = 0.1;
+        let grid = Grid::new(DVec3::splat(-0.2), DVec3::new(4.2, 1.8, 3.2), h as f64);
+        let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
+        let t = std::time::Instant::now();
+        for _ in 0..10 {
+            sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
+        }
+        eprintln!("sort {:.2} ms", t.elapsed().as_secs_f64() * 100.0);
+        let xs: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
+        let mut chunks = Vec::new();
+        make_chunks(&cells, &mut chunks);
+        let boundary = BoundarySet::new(&grid, vec![], 0.0);
+        let mut local = vec![Local::default(); xs.len()];
+        let k = CubicSpline::new(h);
+        let t = std::time::Instant::now();
+        for _ in 0..10 {
+            build_lists(
+                &grid,
+                &cells,
+                &xs,
+                &boundary,
+                &k,
+                1.25e-4,
+                &mut chunks,
+                &mut local,
+            );
+        }
+        eprintln!("lists {:.2} ms", t.elapsed().as_secs_f64() * 100.0);
+        let v = vec![Vec3::ONE; xs.len()];
+        let mut kk = vec![0.0f32; xs.len()];
+        let t = std::time::Instant::now();
+        for _ in 0..10 {
+            let mut vv = v.clone();
+            super::super::pressure::apply_pressure(&chunks, &local, &xs, &kk, &mut vv, 0.001);
+            kk[0] += vv[0].x;
+        }
+        eprintln!("pass {:.2} ms", t.elapsed().as_secs_f64() * 100.0);
+        let pairs: usize = chunks.iter().map(|c| c.nbr.len()).sum();
+        eprintln!("pairs {pairs}, chunks {}", chunks.len());
     }
 }

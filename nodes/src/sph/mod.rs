@@ -7,6 +7,14 @@
 //! `fluid.shape: input`), optional input `force` (Kelvin force density,
 //! N/m³, index-aligned with the `particles` this node emitted the step
 //! before; applied as the acceleration f/ρ0), outputs `particles` and `metrics`.
+//!
+//! Known limits: the reported pressure of a fluid at rest rises linearly
+//! with depth but 20–35 % more steeply than ρg at h = 2 spacings (the SPH
+//! gradient of the settled packing is weaker than the continuum's); the
+//! surface-tension coefficient is calibrated from σ through the cohesion
+//! term's surface energy (`forces::cohesion_coefficient`), the curvature term
+//! keeps Akinci's relative weight; water's ν does not damp the settling of an
+//! initial lattice at coarse spacing, so rest scenes use a little `xsph`.
 
 pub mod boundary;
 pub mod forces;

@@ -1,7 +1,25 @@
 //! `ferroflow`: the command line. It only wires the crates together.
 
+/// Like `println!`, but a closed pipe (`ferroflow nodes | head`) ends the
+/// program quietly instead of panicking.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($t)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("error: cannot write to standard output: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
+
 mod bench;
+mod inspect;
 mod logging;
+mod record;
+mod replay;
 mod run;
 
 use std::path::PathBuf;
@@ -29,27 +47,43 @@ enum Command {
         /// Override a parameter: `node.param=value` (YAML value syntax).
         #[arg(long = "set", value_name = "K=V")]
         set: Vec<String>,
+        /// Load node types from a plugin library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugin: Vec<PathBuf>,
     },
     /// List the node types: ports, parameters, units and defaults.
     Nodes {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Also list the node types of a plugin library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugin: Vec<PathBuf>,
     },
     /// Print a JSON Schema of the graph format (for editors).
     Schema,
     /// Run the fixed benchmark scenes and print their timings.
     Bench(bench::BenchArgs),
+    /// Describe a recording: graph, channels, schemas, counts, time range, sizes.
+    Inspect(inspect::InspectArgs),
+    /// Re-run chosen nodes of a recording on its recorded inputs.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run::run(args),
-        Command::Validate { graphs, set } => run::validate(&graphs, &set),
-        Command::Nodes { json } => run::nodes(json),
+        Command::Validate {
+            graphs,
+            set,
+            plugin,
+        } => run::validate(&graphs, &set, &plugin),
+        Command::Nodes { json, plugin } => run::nodes(json, &plugin),
         Command::Schema => run::schema(),
         Command::Bench(args) => bench::bench(args),
+        Command::Inspect(args) => inspect::inspect(args),
+        Command::Replay(args) => replay::replay(args),
     };
     match result {
         Ok(code) => code,

@@ -37,11 +37,28 @@ pub struct RunArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Do not record the run's streams to DIR/run.mcap.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Make the recording readable after a crash at the first step end past
+    /// this many MB of new messages (0 = after every step).
+    #[arg(long, value_name = "MB", default_value_t = 1.0)]
+    pub flush_mb: f64,
+    /// Load node types from a plugin library (repeatable).
+    #[arg(long = "plugin", value_name = "PATH")]
+    pub plugins: Vec<PathBuf>,
 }
 
 /// The registry of every node type the CLI knows.
 pub fn registry() -> Registry {
     ferroflow_nodes::registry()
+}
+
+/// The built-in node types plus those of the `--plugin` libraries.
+pub fn registry_with_plugins(plugins: &[PathBuf]) -> Result<Registry> {
+    let mut r = registry();
+    ferroflow_engine::plugin::load_into(plugins, &mut r).context("cannot load --plugin")?;
+    Ok(r)
 }
 
 fn load(path: &Path, set: &[String], registry: &Registry) -> Result<Graph> {
@@ -87,7 +104,7 @@ impl Observer for Progress {
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     let _log = crate::logging::init(args.trace.as_deref());
-    let registry = registry();
+    let registry = registry_with_plugins(&args.plugins)?;
     let mut graph = load(&args.graph, &args.set, &registry)?;
     // --steps / --duration replace whichever of the two the file gave.
     if let Some(n) = args.steps {
@@ -140,10 +157,30 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         .progress_chars("=> "),
     );
     let mut progress = Progress { bar };
+    let mut recorder = if args.no_record {
+        None
+    } else {
+        Some(crate::record::start(
+            engine.graph(),
+            steps,
+            &out_dir,
+            args.flush_mb,
+            0,
+        )?)
+    };
     let started = Instant::now();
-    let result = engine.run(steps, &mut [&mut progress], &cancel);
+    let result = {
+        let mut observers: Vec<&mut dyn Observer> = Vec::new();
+        if let Some(r) = recorder.as_mut() {
+            observers.push(r);
+        }
+        observers.push(&mut progress);
+        engine.run(steps, &mut observers, &cancel)
+    };
     progress.bar.finish_and_clear();
+    let recording = crate::record::finish(recorder, result.as_ref().ok());
     let report = result.with_context(|| format!("run of {} stopped", args.graph.display()))?;
+    recording?;
     write_summary(&report, &out_dir)?;
     print_summary(&report, started.elapsed().as_secs_f64());
     if report.cancelled {
@@ -189,14 +226,14 @@ fn print_summary(report: &RunReport, wall: f64) {
     }
 }
 
-pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
-    let registry = registry();
+pub fn validate(graphs: &[PathBuf], set: &[String], plugins: &[PathBuf]) -> Result<ExitCode> {
+    let registry = registry_with_plugins(plugins)?;
     let mut ok = true;
     for g in graphs {
         let result = load_graph(g, set, &registry)
             .and_then(|graph| graph.instantiate(&registry, None).map(|_| ()));
         match result {
-            Ok(()) => println!("{}: ok", g.display()),
+            Ok(()) => outln!("{}: ok", g.display()),
             Err(d) => {
                 ok = false;
                 eprintln!("{d}");
@@ -216,15 +253,15 @@ pub fn validate(graphs: &[PathBuf], set: &[String]) -> Result<ExitCode> {
     })
 }
 
-pub fn nodes(json: bool) -> Result<ExitCode> {
-    let registry = registry();
+pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
+    let registry = registry_with_plugins(plugins)?;
     let infos = registry.infos();
     if json {
-        println!("{}", serde_json::to_string_pretty(&infos)?);
+        outln!("{}", serde_json::to_string_pretty(&infos)?);
         return Ok(ExitCode::SUCCESS);
     }
     for info in infos {
-        println!("{}  ({})\n    {}", info.name, info.origin, info.doc);
+        outln!("{}  ({})\n    {}", info.name, info.origin, info.doc);
         for (what, ports) in [("input", &info.inputs), ("output", &info.outputs)] {
             for p in ports {
                 let req = if what == "input" && !p.required {
@@ -238,9 +275,11 @@ pub fn nodes(json: bool) -> Result<ExitCode> {
                 } else {
                     format!(" [{}]", p.unit)
                 };
-                println!(
+                outln!(
                     "    {what:<6} {:<14} {}{req}{multi}{unit}: {}",
-                    p.name, p.ty, p.doc
+                    p.name,
+                    p.ty,
+                    p.doc
                 );
             }
         }
@@ -255,14 +294,14 @@ pub fn nodes(json: bool) -> Result<ExitCode> {
                 (Some(d), _) => format!("default {}", serde_json::to_string(d).unwrap_or_default()),
                 (None, _) => "optional".to_string(),
             };
-            println!(
+            outln!(
                 "    param  {:<14} {}{unit}, {default}: {}",
                 p.name,
                 type_word(&p.ty),
                 p.doc
             );
         }
-        println!();
+        outln!();
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -284,6 +323,6 @@ fn type_word(t: &ferroflow_engine::params::ParamType) -> String {
 pub fn schema() -> Result<ExitCode> {
     let registry = registry();
     let s = ferroflow_engine::schema::graph_schema(&registry);
-    println!("{}", serde_json::to_string_pretty(&s)?);
+    outln!("{}", serde_json::to_string_pretty(&s)?);
     Ok(ExitCode::SUCCESS)
 }

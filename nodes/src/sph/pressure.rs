@@ -112,6 +112,7 @@ impl Dfsph {
     /// Divergence-free solve (Bender & Koschier 2017, Alg. 2): drives
     /// Dρ/Dt to zero where the fluid is compressing. `kv` holds the summed
     /// stiffness (warm start in, this step's total out).
+    #[allow(clippy::too_many_arguments)]
     pub fn divergence(
         &mut self,
         chunks: &[Chunk],

@@ -200,6 +200,11 @@ impl Solver {
         self.x.len()
     }
 
+    /// Always false: a solver refuses to start without particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
     /// Number of wall particles.
     pub fn boundary_len(&self) -> usize {
         self.boundary.x.len()

@@ -272,8 +272,8 @@ fn force_input_reaches_the_particle_it_was_computed_for() {
         node.process(&mut ctx).unwrap();
         let out = outputs[0].take().unwrap();
         let out = out.as_particles().unwrap();
-        for i in 0..n {
-            let want = f[i] / WATER.density as f32 * dt as f32 * (step + 1) as f32;
+        for (i, fi) in f.iter().enumerate() {
+            let want = *fi / WATER.density as f32 * dt as f32 * (step + 1) as f32;
             assert!(
                 (out.velocities[i] - want).length() < 1e-6 * (1.0 + want.length()),
                 "particle {i}: {} vs {want}",

@@ -11,6 +11,7 @@ mod plugins;
 mod record;
 mod render;
 mod scheduler;
+mod sph;
 mod spikes;
 mod surface;
 mod validation;

@@ -8,6 +8,7 @@ pub mod lattice;
 pub mod magnetization;
 pub mod magnets;
 pub mod render;
+pub mod sph;
 pub mod spikes;
 pub mod surface;
 #[cfg(test)]
@@ -23,6 +24,7 @@ pub fn registry() -> Registry {
 /// Registers every built-in node type.
 pub fn register_all(r: &mut Registry) {
     lattice::register(r);
+    sph::register(r);
     magnets::register(r);
     magnetization::register(r);
     force::register(r);

@@ -17,6 +17,7 @@ use serde::Serialize;
 
 mod magnetization;
 mod surface;
+mod sph;
 
 /// Arguments of `ferroflow bench`.
 #[derive(Args)]
@@ -83,6 +84,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "engine/lattice_step",
             run: engine_overhead,
+        },
+        Case {
+            name: "sph/dam_break",
+            run: sph::dam_break,
         },
         Case {
             name: "record/particles_40960",

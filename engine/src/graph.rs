@@ -42,6 +42,8 @@ pub struct GraphNode {
     pub inputs: Vec<Vec<Conn>>,
     /// Whether each output port is recorded.
     pub recorded: Vec<bool>,
+    /// Record only at steps this schedule makes due (`record: {every: ...}`).
+    pub record_every: Option<Every>,
     /// Where it is in the file (`nodes[i]`).
     pub path: YamlPath,
 }
@@ -197,6 +199,7 @@ fn validate(
             params,
             every: n.every,
             recorded,
+            record_every: n.record_every,
             path: n.path.clone(),
         }));
     }

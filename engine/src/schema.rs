@@ -136,7 +136,7 @@ pub fn graph_schema(registry: &Registry) -> Value {
                         "inputs": {"type": "object"},
                         "every": {"anyOf": [{"type": "integer", "minimum": 1}, {"type": "string", "pattern": "^[0-9./ ]+m?s$"}],
                                    "description": "every N steps, or a period such as 1/30s"},
-                        "record": {"anyOf": [{"type": "boolean"}, {"type": "object", "properties": {"exclude": {"type": "array", "items": {"type": "string"}}}, "additionalProperties": false}]}
+                        "record": {"anyOf": [{"type": "boolean"}, {"type": "object", "properties": {"exclude": {"type": "array", "items": {"type": "string"}}, "every": {"anyOf": [{"type": "integer", "minimum": 1}, {"type": "string"}]}}, "additionalProperties": false}]}
                     },
                     "allOf": variants
                 }

@@ -387,7 +387,7 @@ impl Observer for Recorder {
 
     fn on_output(
         &mut self,
-        _graph: &Graph,
+        graph: &Graph,
         node: usize,
         port: usize,
         step: u64,
@@ -396,6 +396,11 @@ impl Observer for Recorder {
     ) -> Result<(), BoxError> {
         if step < self.from_step || !self.recorded[node][port] {
             return Ok(());
+        }
+        if let Some(every) = graph.nodes[node].record_every {
+            if !every.due(step, graph.spec.clock.dt) {
+                return Ok(());
+            }
         }
         self.send(Job::Message {
             node,

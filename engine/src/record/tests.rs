@@ -208,6 +208,29 @@ fn excluded_ports_are_not_recorded() {
 }
 
 #[test]
+fn record_every_records_only_the_steps_its_schedule_makes_due() {
+    let dir = tempfile::tempdir().unwrap();
+    // 6 steps of 0.01 s; record the fluid every 0.025 s: steps 0, 3, 5.
+    let yaml = GRAPH.replace(
+        "params: {speed: 0.5, count: 12}}",
+        "params: {speed: 0.5, count: 12}, record: {every: 1/40s}}",
+    );
+    let path = record(dir.path(), &yaml, &[], RecordOptions::default());
+    let steps: Vec<u64> = RecordingReader::open(&path)
+        .unwrap()
+        .read_all()
+        .unwrap()
+        .into_iter()
+        .filter(|m| m.channel.topic == "/fluid/particles")
+        .map(|m| m.step)
+        .collect();
+    assert_eq!(steps, [0, 3, 5]);
+    let scan = RecordingScan::scan(&path).unwrap();
+    let probe = scan.topics.iter().find(|t| t.topic == "/probe/h").unwrap();
+    assert_eq!(probe.messages, 6, "other nodes still record every step");
+}
+
+#[test]
 fn same_graph_gives_identical_message_bytes() {
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let read = |p: &Path| -> Vec<(String, u64, u64, Vec<u8>)> {

@@ -377,6 +377,9 @@ pub struct NodeSpec {
     pub every: Every,
     /// `record:` (default all outputs).
     pub record: RecordSpec,
+    /// `record: {every: ...}`: record only at steps this schedule makes due
+    /// (default: every output whenever the node produces it).
+    pub record_every: Option<Every>,
     /// Where the node is: `nodes[i]`.
     #[serde(skip)]
     pub path: YamlPath,
@@ -836,34 +839,7 @@ fn parse_node(
             Every::Steps(1)
         }),
     };
-    let record = match m.get("record") {
-        None | Some(Value::Bool(true)) => RecordSpec::All,
-        Some(Value::Bool(false)) => RecordSpec::None,
-        Some(Value::Mapping(r))
-            if r.len() == 1 && r.get("exclude").and_then(|e| e.as_sequence()).is_some() =>
-        {
-            let list = r
-                .get("exclude")
-                .and_then(|e| e.as_sequence())
-                .cloned()
-                .unwrap_or_default();
-            RecordSpec::Exclude(
-                list.iter()
-                    .filter_map(|p| p.as_str().map(String::from))
-                    .collect(),
-            )
-        }
-        Some(other) => {
-            diags.push(src.at(
-                &path.key("record"),
-                format!(
-                    "`record` must be true, false or {{exclude: [port, ...]}}, found {}",
-                    show(other)
-                ),
-            ));
-            RecordSpec::All
-        }
-    };
+    let (record, record_every) = parse_record(m.get("record"), &path.key("record"), src, diags);
     Some(NodeSpec {
         id: id?,
         type_name: type_name_?,
@@ -871,8 +847,59 @@ fn parse_node(
         inputs,
         every,
         record,
+        record_every,
         path: path.clone(),
     })
+}
+
+/// Reads `record:`: `true`, `false`, or `{exclude: [port, ...], every: N | "1/30s"}`.
+fn parse_record(
+    v: Option<&Value>,
+    path: &YamlPath,
+    src: &Source,
+    diags: &mut Vec<Diagnostic>,
+) -> (RecordSpec, Option<Every>) {
+    let expected = "`record` must be true, false or {exclude: [port, ...], every: N | \"1/30s\"}";
+    match v {
+        None | Some(Value::Bool(true)) => (RecordSpec::All, None),
+        Some(Value::Bool(false)) => (RecordSpec::None, None),
+        Some(Value::Mapping(r)) => {
+            check_keys(r, &["exclude", "every"], "`record`", path, src, diags);
+            let spec = match r.get("exclude") {
+                None => RecordSpec::All,
+                Some(Value::Sequence(list)) => {
+                    let mut ports = Vec::new();
+                    for (i, p) in list.iter().enumerate() {
+                        match p.as_str() {
+                            Some(s) => ports.push(s.to_string()),
+                            None => diags.push(src.at(
+                                &path.key("exclude").index(i),
+                                format!("`record.exclude` lists output port names, found {}", show(p)),
+                            )),
+                        }
+                    }
+                    RecordSpec::Exclude(ports)
+                }
+                Some(other) => {
+                    diags.push(src.at(
+                        &path.key("exclude"),
+                        format!("`record.exclude` must be a list of output ports, found {}", show(other)),
+                    ));
+                    RecordSpec::All
+                }
+            };
+            let every = r.get("every").and_then(|e| {
+                Every::parse(e)
+                    .map_err(|msg| diags.push(src.at(&path.key("every"), format!("record: {msg}"))))
+                    .ok()
+            });
+            (spec, every)
+        }
+        Some(other) => {
+            diags.push(src.at(path, format!("{expected}, found {}", show(other))));
+            (RecordSpec::All, None)
+        }
+    }
 }
 
 /// Applies one `--set key=value` to the document.

@@ -16,8 +16,9 @@ use clap::Args;
 use serde::Serialize;
 
 mod magnetization;
-mod surface;
+mod pipeline;
 mod sph;
+mod surface;
 
 /// Arguments of `ferroflow bench`.
 #[derive(Args)]
@@ -96,6 +97,10 @@ fn cases() -> Vec<Case> {
         Case {
             name: "magnetization",
             run: magnetization::run,
+        },
+        Case {
+            name: "pipeline/ferrofluid",
+            run: pipeline::ferrofluid,
         },
         Case {
             name: "render/spiked_plate_640x480",

@@ -874,7 +874,10 @@ fn parse_record(
                             Some(s) => ports.push(s.to_string()),
                             None => diags.push(src.at(
                                 &path.key("exclude").index(i),
-                                format!("`record.exclude` lists output port names, found {}", show(p)),
+                                format!(
+                                    "`record.exclude` lists output port names, found {}",
+                                    show(p)
+                                ),
                             )),
                         }
                     }
@@ -883,7 +886,10 @@ fn parse_record(
                 Some(other) => {
                     diags.push(src.at(
                         &path.key("exclude"),
-                        format!("`record.exclude` must be a list of output ports, found {}", show(other)),
+                        format!(
+                            "`record.exclude` must be a list of output ports, found {}",
+                            show(other)
+                        ),
                     ));
                     RecordSpec::All
                 }

@@ -7,6 +7,7 @@ mod test_nodes;
 
 mod cli;
 mod magnetics;
+mod pipeline;
 mod plugins;
 mod record;
 mod render;

@@ -39,6 +39,9 @@ pub struct ReplayArgs {
     /// Load node types from a plugin library (repeatable); the recording's own plugins load by themselves.
     #[arg(long = "plugin", value_name = "PATH")]
     pub plugins: Vec<PathBuf>,
+    /// Replay even when a plugin library differs from the build the recording used.
+    #[arg(long)]
+    pub allow_plugin_change: bool,
     /// Do not record the replay.
     #[arg(long)]
     pub no_record: bool,
@@ -87,6 +90,7 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         only_named: args.only,
         from: args.from,
         to: args.to,
+        allow_plugin_change: args.allow_plugin_change,
     };
     let mut setup = prepare(
         &args.recording,

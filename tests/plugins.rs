@@ -459,3 +459,65 @@ fn plugin_nodes_take_inputs_give_initial_values_and_have_their_outputs_checked()
         "{t}"
     );
 }
+
+#[test]
+fn replay_refuses_a_changed_plugin_build_unless_allowed() {
+    let b = built();
+    let dir = tempdir();
+    // A private copy of the library, so that changing it touches nothing else.
+    let lib = dir.path().join(b.electromagnet.file_name().unwrap());
+    std::fs::copy(&b.electromagnet, &lib).unwrap();
+    let graph = write_graph(dir.path(), "coil.yaml", &coil_graph(&lib, ""));
+    let out = dir.path().join("out");
+    let o = run_ff(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rec = out.join("run.mcap");
+    let replay = |extra: &[&str]| {
+        let mut args = vec![
+            "replay",
+            rec.to_str().unwrap(),
+            "--recompute",
+            "coil",
+            "--no-record",
+        ];
+        args.extend_from_slice(extra);
+        run_ff(&args)
+    };
+    let o = replay(&["--verify"]);
+    assert!(
+        o.status.success(),
+        "unchanged library replays: {}",
+        text(&o)
+    );
+
+    // Another build of the same plugin: the file's bytes (and so its blake3) differ.
+    let mut bytes = std::fs::read(&lib).unwrap();
+    bytes.extend_from_slice(b"another build");
+    std::fs::write(&lib, bytes).unwrap();
+    let o = replay(&[]);
+    assert!(
+        !o.status.success(),
+        "a changed build must be refused: {}",
+        text(&o)
+    );
+    let t = text(&o);
+    assert!(
+        t.contains("refusing to replay with different plugin builds"),
+        "{t}"
+    );
+    assert!(
+        t.contains("plugin `ferroflow-electromagnet` differs from the build the recording used"),
+        "{t}"
+    );
+    assert!(t.contains("--allow-plugin-change"), "{t}");
+
+    let o = replay(&["--allow-plugin-change", "--verify"]);
+    assert!(o.status.success(), "allowed: {}", text(&o));
+    assert!(text(&o).contains("replaying anyway"), "{}", text(&o));
+}

@@ -29,6 +29,9 @@ pub struct ReplayOptions {
     pub from: Option<f64>,
     /// Stop after this simulation time, s.
     pub to: Option<f64>,
+    /// Replay even when a plugin library differs from the build the
+    /// recording was made with (otherwise that is refused).
+    pub allow_plugin_change: bool,
 }
 
 /// Why a replay cannot start.
@@ -44,6 +47,14 @@ pub enum ReplayError {
         path: PathBuf,
         /// The diagnostics.
         message: String,
+    },
+    /// A plugin library differs from the build the recording was made with.
+    #[error("{}: refusing to replay with different plugin builds:\n  {}\n(rebuild the recorded plugin, or pass --allow-plugin-change to replay anyway)", path.display(), problems.join("\n  "))]
+    PluginChanged {
+        /// The recording.
+        path: PathBuf,
+        /// One line per plugin that differs or is missing.
+        problems: Vec<String>,
     },
     /// A bad option.
     #[error("{0}")]
@@ -268,12 +279,16 @@ pub fn prepare(
         })?;
     graph.graph_dir = PathBuf::from(&run.graph_dir);
     let mut warnings = Vec::new();
-    for rec in &run.plugins {
-        if !graph.plugins.iter().any(|p| p.blake3 == rec.blake3) {
-            warnings.push(format!(
-                "the recording was made with plugin {rec}; this replay does not load that exact library, so recomputed nodes may differ"
-            ));
+    if let Err(problems) = crate::plugin::compare_plugin_builds(&run.plugins, &graph.plugins) {
+        if !opts.allow_plugin_change {
+            return Err(ReplayError::PluginChanged {
+                path: path.to_path_buf(),
+                problems,
+            });
         }
+        warnings.extend(problems.into_iter().map(|p| {
+            format!("{p}; replaying anyway (--allow-plugin-change), recomputed nodes may differ")
+        }));
     }
     let ids: Vec<&str> = graph.nodes.iter().map(|n| n.id.as_str()).collect();
     let mut named = BTreeSet::new();

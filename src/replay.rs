@@ -137,6 +137,7 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         )?)
     };
     let steps = setup.steps;
+    let from_step = setup.from_step;
     let result = {
         let mut observers: Vec<&mut dyn Observer> = Vec::new();
         if let Some(r) = recorder.as_mut() {
@@ -151,7 +152,10 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
     let report =
         result.with_context(|| format!("replay of {} stopped", args.recording.display()))?;
     recording?;
-    eprintln!("{} steps replayed", report.steps);
+    eprintln!(
+        "{} steps replayed (live from step {from_step})",
+        report.steps.saturating_sub(from_step)
+    );
     if args.verify {
         match setup.verifier.first_difference() {
             Some(d) => {

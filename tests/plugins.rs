@@ -9,7 +9,7 @@ use std::process::Command;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex, OnceLock};
 
-use ferroflow_engine::graph::{Graph, load_graph_str};
+use ferroflow_engine::graph::{Graph, load_graph, load_graph_str};
 use ferroflow_engine::prelude::*;
 use ferroflow_engine::run::BoxError;
 
@@ -520,4 +520,88 @@ fn replay_refuses_a_changed_plugin_build_unless_allowed() {
     let o = replay(&["--allow-plugin-change", "--verify"]);
     assert!(o.status.success(), "allowed: {}", text(&o));
     assert!(text(&o).contains("replaying anyway"), "{}", text(&o));
+}
+
+/// The highest vertex of the surface and of the spiked surface.
+#[derive(Default)]
+struct Heights {
+    surface: f32,
+    spikes: f32,
+}
+
+impl Observer for Heights {
+    fn name(&self) -> &str {
+        "heights"
+    }
+    fn on_output(
+        &mut self,
+        g: &Graph,
+        node: usize,
+        _: usize,
+        _: u64,
+        _: f64,
+        v: &Arc<Stream>,
+    ) -> Result<(), BoxError> {
+        if let Stream::Mesh(m) = v.as_ref() {
+            let top = m.vertices.iter().map(|p| p.z).fold(f32::MIN, f32::max);
+            match g.nodes[node].id.as_str() {
+                "surface" => self.surface = top,
+                "spikes" => self.spikes = top,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The shipped graphs/electromagnet.yaml (coarsened, one step) with the
+/// coil's current held at `amps`.
+fn electromagnet_graph_heights(amps: f64) -> Heights {
+    release();
+    let reg = ferroflow_nodes::registry();
+    let set: Vec<String> = [
+        "clock.duration=0.001".to_string(),
+        "sph.spacing=0.0015".into(),
+        format!("coil.current={amps}"),
+        "frames.width=64".into(),
+        "frames.height=48".into(),
+        "frames.samples=1".into(),
+        "frames.contact_sheet=\"\"".into(),
+        "frames.preview=\"\"".into(),
+    ]
+    .into();
+    let graph = load_graph(&root().join("graphs/electromagnet.yaml"), &set, &reg)
+        .unwrap_or_else(|d| panic!("{d}"));
+    let dir = tempdir();
+    let mut engine = Engine::new(graph, &reg, Some(dir.path())).unwrap_or_else(|d| panic!("{d}"));
+    let mut h = Heights::default();
+    engine
+        .run(1, &mut [&mut h], &AtomicBool::new(false))
+        .unwrap_or_else(|e| panic!("{e}"));
+    h
+}
+
+#[test]
+fn the_shipped_electromagnet_graph_raises_spikes_only_while_the_current_flows() {
+    let on = electromagnet_graph_heights(6.0);
+    let off = electromagnet_graph_heights(0.0);
+    // Same fluid, same surface: only the spikes differ.
+    assert!(
+        (on.surface - off.surface).abs() < 1e-6,
+        "{} vs {}",
+        on.surface,
+        off.surface
+    );
+    assert!(
+        (off.spikes - off.surface).abs() < 1e-4,
+        "no current, no spikes: spiked top {} m, surface top {} m",
+        off.spikes,
+        off.surface
+    );
+    assert!(
+        on.spikes - on.surface > 1e-3,
+        "6 A: spikes should stand over a millimetre above the surface: spiked top {} m, surface top {} m",
+        on.spikes,
+        on.surface
+    );
 }

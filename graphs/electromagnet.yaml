@@ -5,9 +5,11 @@
 # 1.4 s; the spikes rise, fall and rise again (a reversed field gives the
 # same spikes: M follows H). The coil's field is the Biot–Savart field of
 # its winding (`sheet`: the closed form of a uniform current sheet; `turns`
-# sums 500 exact loop fields, ~150x slower). At 6 A the centre of the coil
-# sees 60 kA/m, the bottom of the fluid above it about 31 kA/m and its
-# surface about 24 kA/m (the finite-solenoid formula on the axis).
+# sums 500 exact loop fields, ~150x slower). At 4 A the centre of the coil
+# sees 40 kA/m, the bottom of the fluid above it about 21 kA/m and its
+# surface about 16 kA/m (the finite-solenoid formula on the axis). Above
+# about 6 A the SPH surface itself turns lumpy under the sustained field
+# and the mapped spikes lose their pattern.
 # Outputs: out/electromagnet/run.mcap, frames/, contact_sheet.png, preview.gif.
 clock: { dt: 0.001, duration: 2.0, seed: 1 }   # s
 plugins:
@@ -35,7 +37,7 @@ nodes:
       position: [0, 0, -0.02]   # m: the top of the winding 5 mm below the dish
       axis: [0, 0, 1]
       current:                  # A: ramps on, off, on reversed (a fast switch throws the fluid)
-        keys: [[0, 0], [0.2, 0], [0.5, 6], [1.0, 6], [1.2, 0], [1.4, 0], [1.7, -6], [2.0, -6]]
+        keys: [[0, 0], [0.2, 0], [0.5, 4], [1.0, 4], [1.2, 0], [1.4, 0], [1.7, -4], [2.0, -4]]
         interp: smooth
     inputs: { particles: sph/particles }
     record: { every: 1/30s }

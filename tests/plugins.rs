@@ -583,7 +583,7 @@ fn electromagnet_graph_heights(amps: f64) -> Heights {
 
 #[test]
 fn the_shipped_electromagnet_graph_raises_spikes_only_while_the_current_flows() {
-    let on = electromagnet_graph_heights(6.0);
+    let on = electromagnet_graph_heights(4.0);
     let off = electromagnet_graph_heights(0.0);
     // Same fluid, same surface: only the spikes differ.
     assert!(
@@ -600,7 +600,7 @@ fn the_shipped_electromagnet_graph_raises_spikes_only_while_the_current_flows() 
     );
     assert!(
         on.spikes - on.surface > 1e-3,
-        "6 A: spikes should stand over a millimetre above the surface: spiked top {} m, surface top {} m",
+        "4 A: spikes should stand over a millimetre above the surface: spiked top {} m, surface top {} m",
         on.spikes,
         on.surface
     );

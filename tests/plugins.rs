@@ -153,12 +153,11 @@ fn coil_graph(plugin: &Path, extra: &str) -> String {
     )
 }
 
-#[test]
-fn electromagnet_runs_from_the_cli_and_lists_in_nodes() {
-    let b = built();
-    let dir = tempdir();
-    let graph = write_graph(dir.path(), "coil.yaml", &coil_graph(&b.electromagnet, ""));
-    let out = dir.path().join("out");
+/// Writes the coil graph over `plugin` into `dir` and runs it through the
+/// CLI into `dir/out`; returns the graph and the output directory.
+fn run_coil_graph(dir: &Path, plugin: &Path) -> (PathBuf, PathBuf) {
+    let graph = write_graph(dir, "coil.yaml", &coil_graph(plugin, ""));
+    let out = dir.join("out");
     let o = run_ff(&[
         "run",
         graph.to_str().unwrap(),
@@ -167,6 +166,14 @@ fn electromagnet_runs_from_the_cli_and_lists_in_nodes() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
+    (graph, out)
+}
+
+#[test]
+fn electromagnet_runs_from_the_cli_and_lists_in_nodes() {
+    let b = built();
+    let dir = tempdir();
+    let (graph, out) = run_coil_graph(dir.path(), &b.electromagnet);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let coil = &summary["nodes"][1];
@@ -467,16 +474,7 @@ fn replay_refuses_a_changed_plugin_build_unless_allowed() {
     // A private copy of the library, so that changing it touches nothing else.
     let lib = dir.path().join(b.electromagnet.file_name().unwrap());
     std::fs::copy(&b.electromagnet, &lib).unwrap();
-    let graph = write_graph(dir.path(), "coil.yaml", &coil_graph(&lib, ""));
-    let out = dir.path().join("out");
-    let o = run_ff(&[
-        "run",
-        graph.to_str().unwrap(),
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
+    let (_, out) = run_coil_graph(dir.path(), &lib);
     let rec = out.join("run.mcap");
     let replay = |extra: &[&str]| {
         let mut args = vec![

@@ -108,6 +108,46 @@ pub fn origin_on_axis(
     (ctx.sampler.at(p).m > ctx.m_c).then_some((p, n))
 }
 
+/// Tip positions bucketed by cells of the minimum separation, to keep a
+/// grown lattice from folding over itself (on a heap, lattice lines that
+/// run down opposite flanks or around it would land tips on tips).
+struct TipSpacing {
+    cell: f32,
+    min_sq: f32,
+    cells: HashMap<(i32, i32, i32), Vec<Vec3>>,
+}
+
+impl TipSpacing {
+    fn new(min_distance: f32) -> TipSpacing {
+        TipSpacing {
+            cell: min_distance.max(1e-9),
+            min_sq: min_distance * min_distance,
+            cells: HashMap::new(),
+        }
+    }
+    fn key(&self, p: Vec3) -> (i32, i32, i32) {
+        let c = (p / self.cell).floor();
+        (c.x as i32, c.y as i32, c.z as i32)
+    }
+    fn insert(&mut self, p: Vec3) {
+        let k = self.key(p);
+        self.cells.entry(k).or_default().push(p);
+    }
+    /// Whether a tip lies closer than the minimum distance to `p`.
+    fn crowded(&self, p: Vec3) -> bool {
+        let (x, y, z) = self.key(p);
+        (-1..=1).any(|i| {
+            (-1..=1).any(|j| {
+                (-1..=1).any(|k| {
+                    self.cells
+                        .get(&(x + i, y + j, z + k))
+                        .is_some_and(|c| c.iter().any(|q| q.distance_squared(p) < self.min_sq))
+                })
+            })
+        })
+    }
+}
+
 /// Most tips one lattice may hold (a guard against a tiny step on a huge surface).
 pub const MAX_TIPS: usize = 200_000;
 
@@ -219,7 +259,13 @@ pub fn trace(
             }
         }
     }
-    // Grow over the rest of the mapping area, one layer of neighbours at a time.
+    // Grow over the rest of the mapping area, one layer of neighbours at a
+    // time; a grown tip nearer than l/2 to a tip already placed (the lattice
+    // folding over itself) is left out, and growth stops there.
+    let mut spacing = TipSpacing::new(0.5 * l);
+    for p in tips.values() {
+        spacing.insert(*p);
+    }
     let ring_of = |k: (i32, i32)| ctx.pattern.ring(k.0, k.1);
     let mut frontier: Vec<(i32, i32)> = open.iter().copied().collect();
     while !frontier.is_empty() && tips.len() < MAX_TIPS {
@@ -249,6 +295,12 @@ pub fn trace(
         }
         frontier.clear();
         for (k, p, inside, on_surface) in added {
+            if on_surface {
+                if spacing.crowded(p) {
+                    continue;
+                }
+                spacing.insert(p);
+            }
             tips.insert(k, p);
             if !on_surface {
                 virtual_tips.insert(k);

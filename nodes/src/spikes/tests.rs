@@ -539,3 +539,98 @@ fn synthesis_is_deterministic() {
     assert!(ra.vertices_spiked > 0);
     assert!(a == b, "two runs on the same frame differ");
 }
+
+/// Two heaps of fluid (the caps of two overlapping spheres on a floor),
+/// reconstructed by the surface node, each over a magnet: field lines
+/// converge onto each heap, so lattice lines traced over one heap and down
+/// into the saddle land their tips on tips already placed.
+fn two_heaps() -> Scene {
+    let spacing = 0.001f32;
+    let r = 0.012f64;
+    let centres = [
+        DVec3::new(-0.008, 0.0, -0.004),
+        DVec3::new(0.008, 0.0, -0.004),
+    ];
+    let mut positions = Vec::new();
+    let n = (0.03 / spacing as f64) as i32;
+    for i in -n..=n {
+        for j in -n..=n {
+            for k in 0..=n {
+                let p = DVec3::new(i as f64, j as f64, k as f64 + 0.5) * spacing as f64;
+                if centres.iter().any(|c| (p - *c).length() <= r) {
+                    positions.push(p.as_vec3());
+                }
+            }
+        }
+    }
+    let particles = Particles {
+        velocities: vec![Vec3::ZERO; positions.len()],
+        positions,
+        densities: Vec::new(),
+        pressures: Vec::new(),
+        spacing,
+        mass: 1210.0 * spacing.powi(3),
+    };
+    let (mesh, _) =
+        crate::surface::reconstruct(&particles, &crate::surface::SurfaceParams::default()).unwrap();
+    let magnets = Magnets {
+        sources: [-0.008f32, 0.008]
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| FieldSource {
+                kind: SourceKind::Dipole,
+                label: format!("magnet/{i}"),
+                position: Vec3::new(x, 0.0, -0.018),
+                moment: Vec3::new(0.0, 0.0, 1.5),
+                field: Vec3::ZERO,
+                length: 0.0,
+                radius: 0.0,
+            })
+            .collect(),
+    };
+    let h: Vec<Vec3> = particles
+        .positions
+        .iter()
+        .map(|&x| magnets.approx_h_at(x))
+        .collect();
+    let m: Vec<Vec3> = h.iter().map(|&h| h * 0.8).collect();
+    let field = |name: &str, values: Vec<Vec3>| VectorField {
+        name: name.into(),
+        positions: particles.positions.clone(),
+        values,
+    };
+    Scene {
+        h: field("h", h),
+        m: field("m", m),
+        particles,
+        mesh,
+        magnets,
+    }
+}
+
+#[test]
+fn grown_lattices_do_not_fold_over_themselves_on_heaps() {
+    let sc = two_heaps();
+    let (_, rep) = run(&sc, &settings(""));
+    assert_eq!(rep.lattices.len(), 2);
+    for lat in &rep.lattices {
+        let on: Vec<Vec3> = lat
+            .tips
+            .iter()
+            .filter(|(k, _)| !lat.virtual_tips.contains(k))
+            .map(|(_, p)| *p)
+            .collect();
+        let mut closest = f32::INFINITY;
+        for (a, p) in on.iter().enumerate() {
+            for q in &on[a + 1..] {
+                closest = closest.min(p.distance(*q));
+            }
+        }
+        assert!(
+            closest >= 0.5 * lat.step,
+            "{} tips on the surface, two of them {closest} m apart at step l = {} m",
+            on.len(),
+            lat.step
+        );
+    }
+}

@@ -1,9 +1,11 @@
-# Paper Fig. 10: the field is removed. The magnet sits 20 mm below the dish;
-# its moment holds for 0.6 s (spikes stand), then fades to zero by 1.2 s:
-# the spikes shrink and vanish once |M| < M_c and the surface flattens.
+# Paper Fig. 10: the field is removed. The magnet rises to 20 mm below the
+# dish by 0.9 s and holds there (the fluid gathers above it, spikes stand);
+# from 1.3 s its moment fades to zero by 1.9 s: the spikes shrink and vanish
+# once |M| < M_c and the surface flattens. (Switching a strong field on
+# over a flat layer at once throws the fluid about: hence the approach.)
 # Otherwise the same pipeline as graphs/ferrofluid.yaml.
 # Outputs: out/field_off/run.mcap, frames/, contact_sheet.png, preview.gif.
-clock: { dt: 0.001, duration: 1.6, seed: 1 }   # s
+clock: { dt: 0.001, duration: 2.4, seed: 1 }   # s
 
 nodes:
   - id: sph
@@ -21,8 +23,8 @@ nodes:
     type: dipole_magnets
     params:
       magnets:
-        - position: [0, 0, -0.02]   # m
-          moment: { keys: [[0.0, [0, 0, 2.0]], [0.6, [0, 0, 2.0]], [1.2, [0, 0, 0.0]]], interp: smooth }   # A·m²
+        - position: { keys: [[0.0, [0, 0, -0.06]], [0.9, [0, 0, -0.02]]], interp: smooth }   # m
+          moment: { keys: [[0.0, [0, 0, 2.0]], [1.3, [0, 0, 2.0]], [1.9, [0, 0, 0.0]]], interp: smooth }   # A·m²
           length: 0.02          # m, for the picture
           radius: 0.006         # m
     inputs: { particles: sph/particles }

@@ -7,9 +7,8 @@
 # its winding (`sheet`: the closed form of a uniform current sheet; `turns`
 # sums 500 exact loop fields, ~150x slower). At 4 A the centre of the coil
 # sees 40 kA/m, the bottom of the fluid above it about 21 kA/m and its
-# surface about 16 kA/m (the finite-solenoid formula on the axis). Above
-# about 6 A the SPH surface itself turns lumpy under the sustained field
-# and the mapped spikes lose their pattern.
+# surface about 16 kA/m (the finite-solenoid formula on the axis). At 6 A
+# and more the SPH surface itself turns lumpy under the sustained field.
 # Outputs: out/electromagnet/run.mcap, frames/, contact_sheet.png, preview.gif.
 clock: { dt: 0.001, duration: 2.0, seed: 1 }   # s
 plugins:

@@ -1,8 +1,7 @@
 # Paper Fig. 10: the field is removed. The magnet rises to 20 mm below the
 # dish by 0.9 s and holds there (the fluid gathers above it, spikes stand);
 # from 1.3 s its moment fades to zero by 1.9 s: the spikes shrink and vanish
-# once |M| < M_c and the surface flattens. (Switching a strong field on
-# over a flat layer at once throws the fluid about: hence the approach.)
+# once |M| < M_c and the surface flattens.
 # Otherwise the same pipeline as graphs/ferrofluid.yaml.
 # Outputs: out/field_off/run.mcap, frames/, contact_sheet.png, preview.gif.
 clock: { dt: 0.001, duration: 2.4, seed: 1 }   # s

@@ -37,17 +37,12 @@ pub fn cohesion_coefficient(sigma: f64, rest_density: f64, kernel: &Cohesion) ->
 }
 
 /// Surface normals n_i = h Σ_j V_j ∇W_ij (Akinci et al. 2013, Eq. 5).
-pub fn normals(chunks: &[Chunk], x: &[Vec3], h: f32, n: &mut [Vec3]) {
+pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
     let parts = split_mut(chunks, n);
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
-            let (nb, g) = ch.of(i);
-            let xi = x[i];
-            let sum: Vec3 = nb
-                .iter()
-                .zip(g)
-                .map(|(&j, &gs)| (xi - x[j as usize]) * gs)
-                .sum();
+            let p = ch.of(i);
+            let sum: Vec3 = (0..p.len()).map(|k| p.get(k).1).sum();
             out[i - ch.begin] = sum * h;
         }
     });
@@ -84,7 +79,7 @@ pub fn integrate_forces(
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
             let (xi, vi) = (x[i], v[i]);
-            let (nb, g) = ch.of(i);
+            let p = ch.of(i);
             let mut a = s.gravity;
             if let Some(e) = external.get(i) {
                 a += *e;
@@ -92,10 +87,9 @@ pub fn integrate_forces(
             let mut av = Vec3::ZERO;
             let mut at = Vec3::ZERO;
             let mut ax = Vec3::ZERO;
-            for (&j, &gs) in nb.iter().zip(g) {
-                let j = j as usize;
+            for k in 0..p.len() {
+                let (j, gij) = p.get(k);
                 let d = xi - x[j];
-                let gij = d * gs;
                 let r2 = d.length_squared();
                 let vij = vi - v[j];
                 av += gij * (vij.dot(d) / (r2 + eps));

@@ -21,6 +21,7 @@ pub mod forces;
 pub mod kernel;
 pub mod neighbors;
 pub mod pressure;
+pub mod simd;
 pub mod solver;
 #[cfg(test)]
 mod tests;

@@ -12,6 +12,7 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::kernel::CubicSpline;
+use super::simd;
 
 /// Target number of particles per work chunk.
 const CHUNK: usize = 512;
@@ -174,24 +175,71 @@ pub struct Chunk {
     pub end: usize,
     cell_begin: u32,
     cell_end: u32,
-    /// `offsets[i - begin]..offsets[i - begin + 1]` index `nbr` and `grad` for particle i.
+    /// `offsets[i - begin]..offsets[i - begin + 1]` index `nbr` and `g*` for particle i.
     pub offsets: Vec<u32>,
     /// Fluid neighbour indices (sorted order), self excluded.
     pub nbr: Vec<u32>,
-    /// V_j (dW/dr)/r at each neighbour, 1/m²: the pair's kernel gradient is
-    /// V_j ∇W_ij = (x_i − x_j) × this. Stored as one scalar rather than a
-    /// vector to halve the bytes each pass streams (positions, which the
-    /// passes gather, stay in cache).
-    pub grad: Vec<f32>,
+    /// The pair's kernel gradient V_j ∇W_ij = V_j (x_i − x_j) (dW/dr)/r, 1/m,
+    /// by component (struct of arrays). Stored whole, not as the scalar
+    /// (dW/dr)/r, so the pressure passes stream it instead of gathering
+    /// x_j for every pair (gathers are what those passes wait on).
+    pub gx: Vec<f32>,
+    pub gy: Vec<f32>,
+    pub gz: Vec<f32>,
+}
+
+/// One particle's neighbours and pair gradients (see [`Chunk`]).
+#[derive(Clone, Copy)]
+pub struct Pairs<'a> {
+    pub nbr: &'a [u32],
+    pub gx: &'a [f32],
+    pub gy: &'a [f32],
+    pub gz: &'a [f32],
+}
+
+impl Pairs<'_> {
+    /// Number of neighbours.
+    #[inline(always)]
+    pub fn len(&self) -> usize {
+        self.nbr.len()
+    }
+
+    /// Whether there are none.
+    #[inline(always)]
+    pub fn is_empty(&self) -> bool {
+        self.nbr.is_empty()
+    }
+
+    /// Neighbour `k`: its index and V_j ∇W_ij.
+    #[inline(always)]
+    pub fn get(&self, k: usize) -> (usize, Vec3) {
+        (
+            self.nbr[k] as usize,
+            Vec3::new(self.gx[k], self.gy[k], self.gz[k]),
+        )
+    }
 }
 
 impl Chunk {
-    /// Neighbours and gradients of particle `i` (which must be in this chunk).
+    /// Neighbours and pair gradients of particle `i` (which must be in this chunk).
     #[inline(always)]
-    pub fn of(&self, i: usize) -> (&[u32], &[f32]) {
+    pub fn of(&self, i: usize) -> Pairs<'_> {
         let a = self.offsets[i - self.begin] as usize;
         let b = self.offsets[i - self.begin + 1] as usize;
-        (&self.nbr[a..b], &self.grad[a..b])
+        Pairs {
+            nbr: &self.nbr[a..b],
+            gx: &self.gx[a..b],
+            gy: &self.gy[a..b],
+            gz: &self.gz[a..b],
+        }
+    }
+
+    fn clear(&mut self) {
+        self.offsets.clear();
+        self.nbr.clear();
+        self.gx.clear();
+        self.gy.clear();
+        self.gz.clear();
     }
 }
 
@@ -296,22 +344,14 @@ impl Candidates {
         self.idx.extend(first..first + x.len() as u32);
     }
     /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`,
-    /// in candidate order: AVX-512 compress-stores where the CPU has them
-    /// (detected at run time), else a branchless scalar compaction (the test
-    /// fails for ~85 % of the candidates, which would otherwise mispredict).
-    /// Both compute r² with the same operations in the same order, so they
-    /// select exactly the same pairs.
+    /// in candidate order (the scalar path; [`simd::select`] is the AVX-512
+    /// one): a branchless compaction, since the test fails for ~85 % of the
+    /// candidates, which would otherwise mispredict.
     #[inline(always)]
-    fn select(&mut self, p: Vec3, h2: f32, avx512: bool) -> usize {
+    fn select(&mut self, p: Vec3, h2: f32) -> usize {
         let n = self.x.len();
         self.sel.resize(n + 1, 0);
         let (xs, ys, zs) = (&self.x[..n], &self.y[..n], &self.z[..n]);
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
-            // SAFETY: the CPU supports AVX-512F (checked by the caller).
-            return unsafe { select_avx512(xs, ys, zs, p, h2, &mut self.sel) };
-        }
-        let _ = avx512;
         let sel = &mut self.sel[..n + 1];
         let mut m = 0;
         for k in 0..n {
@@ -324,75 +364,38 @@ impl Candidates {
     }
 }
 
-/// Whether the AVX-512 distance filter can run here.
-fn has_avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-/// AVX-512 version of [`Candidates::select`]: 16 candidates per step,
-/// passing indices compress-stored into `sel` (which holds at least `xs.len()`).
+/// The AVX-512 path of one particle's sums in [`build_lists`]: its fluid
+/// neighbours (appended to the chunk's list with their V_j ∇W_ij) and
+/// walls. Returns (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
+/// Σ_b ψ_b ∇W_ib, wall count).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn select_avx512(
-    xs: &[f32],
-    ys: &[f32],
-    zs: &[f32],
-    p: Vec3,
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn fluid_and_wall_sums_avx512(
+    i: usize,
+    xi: Vec3,
     h2: f32,
-    sel: &mut [u32],
-) -> usize {
-    use std::arch::x86_64::*;
-    let n = xs.len();
-    debug_assert!(ys.len() == n && zs.len() == n && sel.len() >= n);
-    let (px, py, pz) = (
-        _mm512_set1_ps(p.x),
-        _mm512_set1_ps(p.y),
-        _mm512_set1_ps(p.z),
-    );
-    let vh2 = _mm512_set1_ps(h2);
-    let mut idx = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    let step = _mm512_set1_epi32(16);
-    let mut m = 0usize;
-    let mut k = 0usize;
-    while k < n {
-        let rem = n - k;
-        let lanes: __mmask16 = if rem >= 16 {
-            0xffff
-        } else {
-            ((1u32 << rem) - 1) as u16
-        };
-        // SAFETY: masked loads read only lanes k..k+rem, inside the slices.
-        let (x, y, z) = unsafe {
-            (
-                _mm512_maskz_loadu_ps(lanes, xs.as_ptr().add(k)),
-                _mm512_maskz_loadu_ps(lanes, ys.as_ptr().add(k)),
-                _mm512_maskz_loadu_ps(lanes, zs.as_ptr().add(k)),
-            )
-        };
-        let (dx, dy, dz) = (
-            _mm512_sub_ps(px, x),
-            _mm512_sub_ps(py, y),
-            _mm512_sub_ps(pz, z),
-        );
-        let r2 = _mm512_add_ps(
-            _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
-            _mm512_mul_ps(dz, dz),
-        );
-        let mask = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(r2, vh2) & lanes;
-        // SAFETY: writes popcount(mask) ≤ rem values at m ≤ k, inside `sel`.
-        unsafe { _mm512_mask_compressstoreu_epi32(sel.as_mut_ptr().add(m) as *mut _, mask, idx) };
-        m += mask.count_ones() as usize;
-        idx = _mm512_add_epi32(idx, step);
-        k += 16;
+    fc: &Candidates,
+    bc: &Candidates,
+    hits: &mut simd::Hits,
+    cf: simd::SplineConsts,
+    cw: simd::SplineConsts,
+    ch: &mut Chunk,
+) -> (f32, Vec3, f32, u32, Vec3, u32) {
+    // SAFETY: the caller checked AVX-512F; `hits` was reserved for the
+    // larger of the two candidate sets.
+    unsafe {
+        let m = simd::select(&fc.x, &fc.y, &fc.z, &fc.idx, xi, i as u32, h2, hits);
+        let (rho_f, gsum, sq) = simd::kernel_sums(hits, m, cf);
+        ch.nbr.extend_from_slice(&hits.idx[..m]);
+        ch.gx.extend_from_slice(&hits.gx[..m]);
+        ch.gy.extend_from_slice(&hits.gy[..m]);
+        ch.gz.extend_from_slice(&hits.gz[..m]);
+        let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits);
+        let (rho_b, gb, _) = simd::kernel_sums(hits, mb, cw);
+        // Self term W(0) V = kv.
+        (cf.kv + rho_f + rho_b, gsum, sq, m as u32, gb, mb as u32)
     }
-    m
 }
 
 /// Builds every chunk's neighbour list and each particle's density, boundary
@@ -411,15 +414,22 @@ pub fn build_lists(
     let h2 = kernel.h() * kernel.h();
     let parts = split_mut(chunks, local);
     let cb = &boundary.cells;
-    let avx512 = has_avx512();
+    let avx512 = simd::avx512();
+    let h = kernel.h();
+    let consts = |v: f32| simd::SplineConsts {
+        inv_h: 1.0 / h,
+        kv: kernel.w0() * v,
+        lv: 48.0 / (std::f32::consts::PI * h * h * h * h) * v,
+        r_min: 1e-9 * h,
+    };
+    let (cf, cw) = (consts(volume), consts(boundary.volume));
     chunks.par_iter_mut().zip(parts).for_each(|(ch, out)| {
-        ch.offsets.clear();
-        ch.nbr.clear();
-        ch.grad.clear();
+        ch.clear();
         ch.offsets.push(0);
         let mut around = Vec::with_capacity(27);
         let mut fc = Candidates::default();
         let mut bc = Candidates::default();
+        let mut hits = simd::Hits::default();
         for c in ch.cell_begin..ch.cell_end {
             let (p0, p1) = (
                 cells.start[c as usize] as usize,
@@ -443,47 +453,51 @@ pub fn build_lists(
                 );
                 bc.extend(&boundary.x[a..b], a as u32);
             }
+            hits.reserve(fc.x.len().max(bc.x.len()));
             for i in p0..p1 {
                 let xi = x[i];
-                let mut rho = kernel.w0() * volume;
-                let mut gsum = Vec3::ZERO;
-                let mut sq = 0.0f32;
-                let start = ch.nbr.len();
-                let m = fc.select(xi, h2, avx512);
-                // Write into pre-sized slots rather than pushing pair by pair.
-                ch.nbr.resize(start + m, 0);
-                ch.grad.resize(start + m, 0.0);
-                let (nbr, grad) = (&mut ch.nbr[start..], &mut ch.grad[start..]);
-                let mut c = 0;
-                for &k in &fc.sel[..m] {
-                    let j = fc.idx[k as usize];
-                    if j as usize == i {
-                        continue;
+                let (rho, gsum, sq, count, gb, nb) = if avx512 {
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        fluid_and_wall_sums_avx512(i, xi, h2, &fc, &bc, &mut hits, cf, cw, ch)
                     }
-                    let d = xi - x[j as usize];
-                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                    rho += volume * w;
-                    let gs = volume * gr;
-                    let g = d * gs;
-                    gsum += g;
-                    sq += g.length_squared();
-                    nbr[c] = j;
-                    grad[c] = gs;
-                    c += 1;
-                }
-                ch.nbr.truncate(start + c);
-                ch.grad.truncate(start + c);
-                let count = c as u32;
+                    #[cfg(not(target_arch = "x86_64"))]
+                    unreachable!()
+                } else {
+                    let mut rho = kernel.w0() * volume;
+                    let mut gsum = Vec3::ZERO;
+                    let mut sq = 0.0f32;
+                    let m = fc.select(xi, h2);
+                    let mut c = 0;
+                    for &k in &fc.sel[..m] {
+                        let j = fc.idx[k as usize];
+                        if j as usize == i {
+                            continue;
+                        }
+                        let d = xi - x[j as usize];
+                        let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                        rho += volume * w;
+                        let gs = volume * gr;
+                        let g = d * gs;
+                        gsum += g;
+                        sq += g.length_squared();
+                        ch.nbr.push(j);
+                        ch.gx.push(g.x);
+                        ch.gy.push(g.y);
+                        ch.gz.push(g.z);
+                        c += 1;
+                    }
+                    let mut gb = Vec3::ZERO;
+                    let m = bc.select(xi, h2);
+                    for &k in &bc.sel[..m] {
+                        let d = xi - boundary.x[bc.idx[k as usize] as usize];
+                        let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                        rho += boundary.volume * w;
+                        gb += d * (boundary.volume * gr);
+                    }
+                    (rho, gsum, sq, c as u32, gb, m as u32)
+                };
                 ch.offsets.push(ch.nbr.len() as u32);
-                let mut gb = Vec3::ZERO;
-                let m = bc.select(xi, h2, avx512);
-                let nb = m as u32;
-                for &k in &bc.sel[..m] {
-                    let d = xi - boundary.x[bc.idx[k as usize] as usize];
-                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                    rho += boundary.volume * w;
-                    gb += d * (boundary.volume * gr);
-                }
                 // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
                 // (walls mirror the pressure, see `pressure`).
                 let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
@@ -545,8 +559,7 @@ mod tests {
         );
         for ch in &chunks {
             for i in ch.begin..ch.end {
-                let (nb, _) = ch.of(i);
-                let mut got: Vec<u32> = nb.to_vec();
+                let mut got: Vec<u32> = ch.of(i).nbr.to_vec();
                 got.sort();
                 let want: Vec<u32> = (0..xs.len() as u32)
                     .filter(|&j| {

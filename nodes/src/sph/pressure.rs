@@ -15,6 +15,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::neighbors::{Chunk, Local, split_mut};
+use super::simd;
 
 /// The divergence solve leaves particles with fewer neighbours (fluid and
 /// wall) alone, as SPlisHSPlasH does: at a deficient free surface the
@@ -32,23 +33,27 @@ pub struct SolveStats {
 
 /// Applies the pressure acceleration of stiffness `k` over `dt`:
 /// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + 2 k_i Σ_b ψ_b ∇W_ib).
-pub fn apply_pressure(
-    chunks: &[Chunk],
-    local: &[Local],
-    x: &[Vec3],
-    k: &[f32],
-    v: &mut [Vec3],
-    dt: f32,
-) {
+pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec3], dt: f32) {
+    // The lists index particles 0..n: the gathers below rely on k covering them.
+    assert_eq!(v.len(), k.len());
     let parts = split_mut(chunks, v);
+    let avx512 = simd::avx512();
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
-            let (ki, xi) = (k[i], x[i]);
-            let (nb, g) = ch.of(i);
+            let ki = k[i];
+            let p = ch.of(i);
             let mut a = local[i].grad_b * (2.0 * ki);
-            for (&j, &gs) in nb.iter().zip(g) {
-                let j = j as usize;
-                a += (xi - x[j]) * (gs * (ki + k[j]));
+            if avx512 {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: AVX-512F checked; list indices are particles of `k`.
+                {
+                    a += unsafe { simd::pressure_sum(p, k, ki) };
+                }
+            } else {
+                for n in 0..p.len() {
+                    let (j, g) = p.get(n);
+                    a += g * (ki + k[j]);
+                }
             }
             out[i - ch.begin] -= a * dt;
         }
@@ -61,24 +66,34 @@ pub fn apply_pressure(
 fn density_rate_pass(
     chunks: &[Chunk],
     local: &[Local],
-    x: &[Vec3],
     v: &[Vec3],
     out: &mut [f32],
     f: impl Fn(usize, f32) -> (f32, f64) + Sync,
 ) -> f64 {
+    // The lists index particles 0..n: the gathers below rely on v covering them.
+    assert_eq!(out.len(), v.len());
     let parts = split_mut(chunks, out);
+    let avx512 = simd::avx512();
     let sums: Vec<f64> = chunks
         .par_iter()
         .zip(parts)
         .map(|(ch, out)| {
             let mut s = 0.0;
             for i in ch.begin..ch.end {
-                let (vi, xi) = (v[i], x[i]);
-                let (nb, g) = ch.of(i);
+                let vi = v[i];
+                let p = ch.of(i);
                 let mut d = vi.dot(local[i].grad_b);
-                for (&j, &gs) in nb.iter().zip(g) {
-                    let j = j as usize;
-                    d += (vi - v[j]).dot(xi - x[j]) * gs;
+                if avx512 {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: AVX-512F checked; list indices are particles of `v`.
+                    {
+                        d += unsafe { simd::density_rate(p, v, vi) };
+                    }
+                } else {
+                    for n in 0..p.len() {
+                        let (j, g) = p.get(n);
+                        d += (vi - v[j]).dot(g);
+                    }
                 }
                 let (o, e) = f(i, d);
                 out[i - ch.begin] = o;
@@ -117,7 +132,6 @@ impl Dfsph {
         &mut self,
         chunks: &[Chunk],
         local: &[Local],
-        x: &[Vec3],
         v: &mut [Vec3],
         kv: &mut [f32],
         dt: f32,
@@ -130,13 +144,13 @@ impl Dfsph {
             *k *= s.warm_start;
         }
         if s.warm_start > 0.0 {
-            apply_pressure(chunks, local, x, kv, v, dt);
+            apply_pressure(chunks, local, kv, v, dt);
         }
         let mut it = 0;
         let mut err;
         loop {
             let inv_dt = 1.0 / dt;
-            err = density_rate_pass(chunks, local, x, v, &mut self.dk, |i, d| {
+            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
                 let l = &local[i];
                 if d <= 0.0 || l.count_all < DIVERGENCE_MIN_NEIGHBOURS {
                     return (0.0, 0.0);
@@ -148,7 +162,7 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            apply_pressure(chunks, local, x, &self.dk, v, dt);
+            apply_pressure(chunks, local, &self.dk, v, dt);
             for (k, d) in kv.iter_mut().zip(&self.dk) {
                 *k += d;
             }
@@ -168,7 +182,6 @@ impl Dfsph {
         &mut self,
         chunks: &[Chunk],
         local: &[Local],
-        x: &[Vec3],
         v: &mut [Vec3],
         kd: &mut [f32],
         dt: f32,
@@ -180,13 +193,13 @@ impl Dfsph {
             *k *= s.warm_start;
         }
         if s.warm_start > 0.0 {
-            apply_pressure(chunks, local, x, kd, v, dt);
+            apply_pressure(chunks, local, kd, v, dt);
         }
         let inv_dt2 = 1.0 / (dt * dt);
         let mut it = 0;
         let mut err;
         loop {
-            err = density_rate_pass(chunks, local, x, v, &mut self.dk, |i, d| {
+            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
                 let l = &local[i];
                 // Predicted density, clamped at rest density: a free surface
                 // expands freely (no tensile pressure).
@@ -196,7 +209,7 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            apply_pressure(chunks, local, x, &self.dk, v, dt);
+            apply_pressure(chunks, local, &self.dk, v, dt);
             for (k, d) in kd.iter_mut().zip(&self.dk) {
                 *k += d;
             }

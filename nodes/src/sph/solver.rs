@@ -324,7 +324,6 @@ impl Solver {
             let s = self.dfsph.divergence(
                 &self.chunks,
                 &self.local,
-                &self.x,
                 &mut self.v,
                 &mut self.kv,
                 dt,
@@ -345,7 +344,7 @@ impl Solver {
         };
         if gamma > 0.0 {
             self.normals.resize(n, Vec3::ZERO);
-            normals(&self.chunks, &self.x, self.kernel.h(), &mut self.normals);
+            normals(&self.chunks, self.kernel.h(), &mut self.normals);
         } else {
             self.normals.clear();
         }
@@ -387,7 +386,6 @@ impl Solver {
                 let s = self.dfsph.density(
                     &self.chunks,
                     &self.local,
-                    &self.x,
                     &mut self.v,
                     &mut self.kd,
                     dt,
@@ -398,14 +396,7 @@ impl Solver {
             }
             Scheme::Wcsph => {
                 wcsph_stiffness(&self.local, st.sound_speed as f32, &mut self.kd);
-                apply_pressure(
-                    &self.chunks,
-                    &self.local,
-                    &self.x,
-                    &self.kd,
-                    &mut self.v,
-                    dt,
-                );
+                apply_pressure(&self.chunks, &self.local, &self.kd, &mut self.v, dt);
             }
         }
 

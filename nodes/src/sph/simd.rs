@@ -1,0 +1,368 @@
+//! AVX-512 versions of the hot pair loops (neighbour-list build, the
+//! density-rate and pressure passes), selected at run time with
+//! [`avx512`]; the scalar loops in `neighbors` and `pressure` are the
+//! reference and the fallback. Each particle's sum runs over its list in
+//! 16-lane blocks and is reduced in a fixed lane order, so results do not
+//! depend on the number of threads (they differ from the scalar path in
+//! the last bits, as any reordered float sum does).
+
+/// Whether the AVX-512F loops can run on this CPU (detected once; the
+/// standard library caches the CPUID answer).
+#[inline]
+pub fn avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Candidates within the support radius of one particle, compacted as
+/// struct of arrays: offsets d = x_i − x_j, squared distance, index.
+/// Buffers keep 16 slots of slack past `len` for full-width stores.
+#[derive(Default)]
+pub struct Hits {
+    pub dx: Vec<f32>,
+    pub dy: Vec<f32>,
+    pub dz: Vec<f32>,
+    pub r2: Vec<f32>,
+    pub idx: Vec<u32>,
+    /// V_j ∇W_ij of each hit by component (filled by [`kernel_sums`]), 1/m.
+    pub gx: Vec<f32>,
+    pub gy: Vec<f32>,
+    pub gz: Vec<f32>,
+}
+
+impl Hits {
+    /// Makes room for `n` hits (plus the slack).
+    pub fn reserve(&mut self, n: usize) {
+        let n = n + 16;
+        for v in [
+            &mut self.dx,
+            &mut self.dy,
+            &mut self.dz,
+            &mut self.r2,
+            &mut self.gx,
+            &mut self.gy,
+            &mut self.gz,
+        ] {
+            if v.len() < n {
+                v.resize(n, 0.0);
+            }
+        }
+        if self.idx.len() < n {
+            self.idx.resize(n, 0);
+        }
+    }
+}
+
+/// Kernel constants of the cubic spline as the vector loops need them.
+#[derive(Clone, Copy)]
+pub struct SplineConsts {
+    /// 1/h, 1/m.
+    pub inv_h: f32,
+    /// 8/(π h³) × V: the kernel prefactor times the neighbour volume, 1.
+    pub kv: f32,
+    /// 48/(π h⁴) × V: the gradient prefactor times the volume, 1/m.
+    pub lv: f32,
+    /// r below which 1/r is taken as 0 (coincident particles), m.
+    pub r_min: f32,
+}
+
+#[cfg(target_arch = "x86_64")]
+pub use x86::*;
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::super::neighbors::Pairs;
+    use super::{Hits, SplineConsts};
+    use glam::Vec3;
+    use std::arch::x86_64::*;
+
+    #[inline(always)]
+    fn tail(rem: usize) -> __mmask16 {
+        if rem >= 16 {
+            0xffff
+        } else {
+            ((1u32 << rem) - 1) as u16
+        }
+    }
+
+    /// Compacts into `hits` the candidates (SoA `xs`, `ys`, `zs`, `ids`)
+    /// closer than √h2 to `p`, except the one whose index is `own`
+    /// (u32::MAX: none). Returns the number of hits, in candidate order.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F; `hits` must hold `xs.len() + 16` slots.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn select(
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        ids: &[u32],
+        p: Vec3,
+        own: u32,
+        h2: f32,
+        hits: &mut Hits,
+    ) -> usize {
+        let n = xs.len();
+        assert!(ys.len() == n && zs.len() == n && ids.len() == n);
+        assert!(hits.dx.len() >= n + 16 && hits.idx.len() >= n + 16);
+        assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16 && hits.r2.len() >= n + 16);
+        let (px, py, pz) = (
+            _mm512_set1_ps(p.x),
+            _mm512_set1_ps(p.y),
+            _mm512_set1_ps(p.z),
+        );
+        let (vh2, vown) = (_mm512_set1_ps(h2), _mm512_set1_epi32(own as i32));
+        let mut m = 0usize;
+        let mut k = 0usize;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads read only lanes k..k+rem, inside the slices;
+            // the stores write 16 lanes at m ≤ k, inside the n + 16 slots.
+            unsafe {
+                let x = _mm512_maskz_loadu_ps(lanes, xs.as_ptr().add(k));
+                let y = _mm512_maskz_loadu_ps(lanes, ys.as_ptr().add(k));
+                let z = _mm512_maskz_loadu_ps(lanes, zs.as_ptr().add(k));
+                let id = _mm512_maskz_loadu_epi32(lanes, ids.as_ptr().add(k) as *const i32);
+                let (dx, dy, dz) = (
+                    _mm512_sub_ps(px, x),
+                    _mm512_sub_ps(py, y),
+                    _mm512_sub_ps(pz, z),
+                );
+                // Same operations, same order as the scalar filter.
+                let r2 = _mm512_add_ps(
+                    _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                    _mm512_mul_ps(dz, dz),
+                );
+                let mask = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(r2, vh2)
+                    & _mm512_cmpneq_epi32_mask(id, vown)
+                    & lanes;
+                // Compress in registers and store whole vectors: much faster
+                // than compress-stores to memory on current cores.
+                _mm512_storeu_ps(
+                    hits.dx.as_mut_ptr().add(m),
+                    _mm512_maskz_compress_ps(mask, dx),
+                );
+                _mm512_storeu_ps(
+                    hits.dy.as_mut_ptr().add(m),
+                    _mm512_maskz_compress_ps(mask, dy),
+                );
+                _mm512_storeu_ps(
+                    hits.dz.as_mut_ptr().add(m),
+                    _mm512_maskz_compress_ps(mask, dz),
+                );
+                _mm512_storeu_ps(
+                    hits.r2.as_mut_ptr().add(m),
+                    _mm512_maskz_compress_ps(mask, r2),
+                );
+                _mm512_storeu_epi32(
+                    hits.idx.as_mut_ptr().add(m) as *mut i32,
+                    _mm512_maskz_compress_epi32(mask, id),
+                );
+                m += mask.count_ones() as usize;
+            }
+            k += 16;
+        }
+        m
+    }
+
+    /// Kernel sums over the first `m` hits: returns (Σ V W, Σ V ∇W, Σ |V ∇W|²)
+    /// and writes each hit's V ∇W into `hits.g*` (cubic spline of
+    /// `kernel::CubicSpline`, evaluated branch-free).
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F; `hits` must hold `m + 16` slots.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn kernel_sums(hits: &mut Hits, m: usize, c: SplineConsts) -> (f32, Vec3, f32) {
+        assert!(hits.gx.len() >= m + 16 && hits.gy.len() >= m + 16 && hits.gz.len() >= m + 16);
+        assert!(hits.r2.len() >= m + 16);
+        assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
+        let inv_h = _mm512_set1_ps(c.inv_h);
+        let one = _mm512_set1_ps(1.0);
+        let half = _mm512_set1_ps(0.5);
+        let (two, three, six) = (
+            _mm512_set1_ps(2.0),
+            _mm512_set1_ps(3.0),
+            _mm512_set1_ps(6.0),
+        );
+        let r_min = _mm512_set1_ps(c.r_min);
+        let mut w_acc = _mm512_setzero_ps();
+        let (mut gx_acc, mut gy_acc, mut gz_acc) = (
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+        );
+        let mut sq_acc = _mm512_setzero_ps();
+        let lv = _mm512_set1_ps(c.lv);
+        let mut k = 0;
+        while k < m {
+            let lanes = tail(m - k);
+            // SAFETY: masked loads of lanes k..m, full store inside m + 16 slots.
+            unsafe {
+                let r2 = _mm512_maskz_loadu_ps(lanes, hits.r2.as_ptr().add(k));
+                let dx = _mm512_maskz_loadu_ps(lanes, hits.dx.as_ptr().add(k));
+                let dy = _mm512_maskz_loadu_ps(lanes, hits.dy.as_ptr().add(k));
+                let dz = _mm512_maskz_loadu_ps(lanes, hits.dz.as_ptr().add(k));
+                let r = _mm512_sqrt_ps(r2);
+                let q = _mm512_mul_ps(r, inv_h);
+                let a = _mm512_sub_ps(one, q);
+                let near = _mm512_cmp_ps_mask::<_CMP_LE_OQ>(q, half);
+                // near: 6q²(q − 1) + 1, far: 2a³
+                let w_near = _mm512_add_ps(
+                    _mm512_mul_ps(
+                        _mm512_mul_ps(six, _mm512_mul_ps(q, q)),
+                        _mm512_sub_ps(q, one),
+                    ),
+                    one,
+                );
+                let w_far = _mm512_mul_ps(_mm512_mul_ps(two, a), _mm512_mul_ps(a, a));
+                let w = _mm512_mask_blend_ps(near, w_far, w_near);
+                // near: (3q − 2)q, far: −a²
+                let g_near = _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(three, q), two), q);
+                let g_far = _mm512_sub_ps(_mm512_setzero_ps(), _mm512_mul_ps(a, a));
+                let g = _mm512_mask_blend_ps(near, g_far, g_near);
+                let ok = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(r, r_min) & lanes;
+                let inv_r = _mm512_maskz_div_ps(ok, one, r);
+                let gs = _mm512_mul_ps(_mm512_mul_ps(lv, g), inv_r);
+                w_acc = _mm512_add_ps(w_acc, _mm512_maskz_mov_ps(lanes, w));
+                let (gx, gy, gz) = (
+                    _mm512_mul_ps(dx, gs),
+                    _mm512_mul_ps(dy, gs),
+                    _mm512_mul_ps(dz, gs),
+                );
+                _mm512_storeu_ps(hits.gx.as_mut_ptr().add(k), gx);
+                _mm512_storeu_ps(hits.gy.as_mut_ptr().add(k), gy);
+                _mm512_storeu_ps(hits.gz.as_mut_ptr().add(k), gz);
+                gx_acc = _mm512_add_ps(gx_acc, gx);
+                gy_acc = _mm512_add_ps(gy_acc, gy);
+                gz_acc = _mm512_add_ps(gz_acc, gz);
+                sq_acc = _mm512_add_ps(
+                    sq_acc,
+                    _mm512_add_ps(
+                        _mm512_add_ps(_mm512_mul_ps(gx, gx), _mm512_mul_ps(gy, gy)),
+                        _mm512_mul_ps(gz, gz),
+                    ),
+                );
+            }
+            k += 16;
+        }
+        (
+            c.kv * _mm512_reduce_add_ps(w_acc),
+            Vec3::new(
+                _mm512_reduce_add_ps(gx_acc),
+                _mm512_reduce_add_ps(gy_acc),
+                _mm512_reduce_add_ps(gz_acc),
+            ),
+            _mm512_reduce_add_ps(sq_acc),
+        )
+    }
+
+    /// Gathers component `c` (0, 1, 2) of the `Vec3`s at `idx` (already × 3).
+    ///
+    /// # Safety
+    /// Every lane of `mask` must index inside `base`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn gather3(base: &[Vec3], idx3: __m512i, mask: __mmask16) -> (__m512, __m512, __m512) {
+        let p = base.as_ptr() as *const f32;
+        let z = _mm512_setzero_ps();
+        // SAFETY: the caller guarantees the indices; Vec3 is three packed f32.
+        unsafe {
+            (
+                _mm512_mask_i32gather_ps::<4>(z, mask, idx3, p),
+                _mm512_mask_i32gather_ps::<4>(z, mask, idx3, p.add(1)),
+                _mm512_mask_i32gather_ps::<4>(z, mask, idx3, p.add(2)),
+            )
+        }
+    }
+
+    /// Σ_j (v_i − v_j)·V_j ∇W_ij over one particle's list (the fluid part
+    /// of the density rate, 1/s).
+    ///
+    /// # Safety
+    /// AVX-512F; every index of the list lies inside `v`.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        let n = p.len();
+        let (vx, vy, vz) = (
+            _mm512_set1_ps(vi.x),
+            _mm512_set1_ps(vi.y),
+            _mm512_set1_ps(vi.z),
+        );
+        let three = _mm512_set1_epi32(3);
+        let mut acc = _mm512_setzero_ps();
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads inside the slices (all of length n); gathered
+            // indices are list entries.
+            unsafe {
+                let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
+                let gx = _mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k));
+                let gy = _mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k));
+                let gz = _mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k));
+                let (ux, uy, uz) = gather3(v, _mm512_mullo_epi32(j, three), lanes);
+                let d = _mm512_add_ps(
+                    _mm512_add_ps(
+                        _mm512_mul_ps(_mm512_sub_ps(vx, ux), gx),
+                        _mm512_mul_ps(_mm512_sub_ps(vy, uy), gy),
+                    ),
+                    _mm512_mul_ps(_mm512_sub_ps(vz, uz), gz),
+                );
+                acc = _mm512_add_ps(acc, d);
+            }
+            k += 16;
+        }
+        _mm512_reduce_add_ps(acc)
+    }
+
+    /// Σ_j (k_i + k_j) V_j ∇W_ij over one particle's list (the fluid part
+    /// of the pressure acceleration, m/s²).
+    ///
+    /// # Safety
+    /// AVX-512F; every index of the list lies inside `kk`.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
+        let n = p.len();
+        let vki = _mm512_set1_ps(ki);
+        let (mut ax, mut ay, mut az) = (
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+        );
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads inside the slices (all of length n); gathered
+            // indices are list entries.
+            unsafe {
+                let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
+                let kj = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), lanes, j, kk.as_ptr());
+                let s = _mm512_add_ps(vki, kj);
+                ax = _mm512_add_ps(
+                    ax,
+                    _mm512_mul_ps(_mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k)), s),
+                );
+                ay = _mm512_add_ps(
+                    ay,
+                    _mm512_mul_ps(_mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k)), s),
+                );
+                az = _mm512_add_ps(
+                    az,
+                    _mm512_mul_ps(_mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k)), s),
+                );
+            }
+            k += 16;
+        }
+        Vec3::new(
+            _mm512_reduce_add_ps(ax),
+            _mm512_reduce_add_ps(ay),
+            _mm512_reduce_add_ps(az),
+        )
+    }
+}

@@ -57,6 +57,9 @@ pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
 /// XSPH (ε > 0) blends each velocity towards its neighbours' — numerical
 /// damping of particle noise, off by default.
 /// `external` is an acceleration per particle (force density / ρ0) or empty.
+/// `warm` (or empty) is a pressure stiffness whose acceleration
+/// (`pressure::apply_pressure`) is applied in the same pass: the density
+/// solve's warm start, fused here to save a pass over the lists.
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_forces(
     chunks: &[Chunk],
@@ -68,9 +71,11 @@ pub fn integrate_forces(
     cohesion: &Cohesion,
     kernel: &CubicSpline,
     s: &ForceSettings,
+    warm: &[f32],
     dt: f32,
     v_out: &mut [Vec3],
 ) {
+    assert!(warm.is_empty() || warm.len() == v.len());
     let eps = 0.01 * s.h * s.h;
     let visc = 10.0 * s.viscosity;
     let mass = s.rest_density * s.volume;
@@ -87,12 +92,17 @@ pub fn integrate_forces(
             let mut av = Vec3::ZERO;
             let mut at = Vec3::ZERO;
             let mut ax = Vec3::ZERO;
+            let mut ap = Vec3::ZERO;
+            let ki = warm.get(i).copied().unwrap_or(0.0);
             for k in 0..p.len() {
                 let (j, gij) = p.get(k);
                 let d = xi - x[j];
                 let r2 = d.length_squared();
                 let vij = vi - v[j];
                 av += gij * (vij.dot(d) / (r2 + eps));
+                if let Some(kj) = warm.get(j) {
+                    ap += gij * (ki + kj);
+                }
                 if s.xsph > 0.0 {
                     ax -= vij * kernel.w(r2.sqrt());
                 }
@@ -107,6 +117,9 @@ pub fn integrate_forces(
                 }
             }
             a += av * visc + at * s.gamma;
+            if !warm.is_empty() {
+                a -= ap + local[i].grad_b * (2.0 * ki);
+            }
             // XSPH: v_i += ε Σ_j V_j (v_j − v_i) W_ij.
             out[i - ch.begin] = vi + a * dt + ax * (s.xsph * s.volume);
         }

@@ -398,8 +398,20 @@ fn fluid_and_wall_sums_avx512(
     }
 }
 
+/// A pressure stiffness k (m²/s²) whose acceleration the list build applies
+/// to the velocities `v` over `dt` as soon as each particle's list is known:
+/// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + 2 k_i Σ_b ψ_b ∇W_ib), as
+/// `pressure::apply_pressure` does (the divergence solve's warm start,
+/// fused here to save a pass over the lists).
+pub struct WarmStart<'a> {
+    pub k: &'a [f32],
+    pub v: &'a mut [Vec3],
+    pub dt: f32,
+}
+
 /// Builds every chunk's neighbour list and each particle's density, boundary
-/// gradient and DFSPH factor (one pass over the particle pairs).
+/// gradient and DFSPH factor (one pass over the particle pairs), and applies
+/// `warm` if given.
 #[allow(clippy::too_many_arguments)]
 pub fn build_lists(
     grid: &Grid,
@@ -410,9 +422,19 @@ pub fn build_lists(
     volume: f32,
     chunks: &mut [Chunk],
     local: &mut [Local],
+    warm: Option<WarmStart<'_>>,
 ) {
     let h2 = kernel.h() * kernel.h();
     let parts = split_mut(chunks, local);
+    let (kw, dt) = warm.as_ref().map_or((&[][..], 0.0), |w| (w.k, w.dt));
+    let vparts: Vec<Option<&mut [Vec3]>> = match warm {
+        Some(w) => {
+            // Lists index particles 0..n: the gathers rely on k covering them.
+            assert!(w.k.len() == x.len() && w.v.len() == x.len());
+            split_mut(chunks, w.v).into_iter().map(Some).collect()
+        }
+        None => (0..chunks.len()).map(|_| None).collect(),
+    };
     let cb = &boundary.cells;
     let avx512 = simd::avx512();
     let h = kernel.h();
@@ -423,94 +445,115 @@ pub fn build_lists(
         r_min: 1e-9 * h,
     };
     let (cf, cw) = (consts(volume), consts(boundary.volume));
-    chunks.par_iter_mut().zip(parts).for_each(|(ch, out)| {
-        ch.clear();
-        ch.offsets.push(0);
-        let mut around = Vec::with_capacity(27);
-        let mut fc = Candidates::default();
-        let mut bc = Candidates::default();
-        let mut hits = simd::Hits::default();
-        for c in ch.cell_begin..ch.cell_end {
-            let (p0, p1) = (
-                cells.start[c as usize] as usize,
-                cells.start[c as usize + 1] as usize,
-            );
-            if p0 == p1 {
-                continue;
-            }
-            grid.around(c, &mut around);
-            fc.clear();
-            bc.clear();
-            for &r in &around {
-                let (a, b) = (
-                    cells.start[r as usize] as usize,
-                    cells.start[r as usize + 1] as usize,
+    chunks
+        .par_iter_mut()
+        .zip(parts)
+        .zip(vparts)
+        .for_each(|((ch, out), mut vout)| {
+            ch.clear();
+            ch.offsets.push(0);
+            let mut around = Vec::with_capacity(27);
+            let mut fc = Candidates::default();
+            let mut bc = Candidates::default();
+            let mut hits = simd::Hits::default();
+            for c in ch.cell_begin..ch.cell_end {
+                let (p0, p1) = (
+                    cells.start[c as usize] as usize,
+                    cells.start[c as usize + 1] as usize,
                 );
-                fc.extend(&x[a..b], a as u32);
-                let (a, b) = (
-                    cb.start[r as usize] as usize,
-                    cb.start[r as usize + 1] as usize,
-                );
-                bc.extend(&boundary.x[a..b], a as u32);
-            }
-            hits.reserve(fc.x.len().max(bc.x.len()));
-            for i in p0..p1 {
-                let xi = x[i];
-                let (rho, gsum, sq, count, gb, nb) = if avx512 {
-                    #[cfg(target_arch = "x86_64")]
-                    {
-                        fluid_and_wall_sums_avx512(i, xi, h2, &fc, &bc, &mut hits, cf, cw, ch)
-                    }
-                    #[cfg(not(target_arch = "x86_64"))]
-                    unreachable!()
-                } else {
-                    let mut rho = kernel.w0() * volume;
-                    let mut gsum = Vec3::ZERO;
-                    let mut sq = 0.0f32;
-                    let m = fc.select(xi, h2);
-                    let mut c = 0;
-                    for &k in &fc.sel[..m] {
-                        let j = fc.idx[k as usize];
-                        if j as usize == i {
-                            continue;
+                if p0 == p1 {
+                    continue;
+                }
+                grid.around(c, &mut around);
+                fc.clear();
+                bc.clear();
+                for &r in &around {
+                    let (a, b) = (
+                        cells.start[r as usize] as usize,
+                        cells.start[r as usize + 1] as usize,
+                    );
+                    fc.extend(&x[a..b], a as u32);
+                    let (a, b) = (
+                        cb.start[r as usize] as usize,
+                        cb.start[r as usize + 1] as usize,
+                    );
+                    bc.extend(&boundary.x[a..b], a as u32);
+                }
+                hits.reserve(fc.x.len().max(bc.x.len()));
+                for i in p0..p1 {
+                    let xi = x[i];
+                    let (rho, gsum, sq, count, gb, nb) = if avx512 {
+                        #[cfg(target_arch = "x86_64")]
+                        {
+                            fluid_and_wall_sums_avx512(i, xi, h2, &fc, &bc, &mut hits, cf, cw, ch)
                         }
-                        let d = xi - x[j as usize];
-                        let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                        rho += volume * w;
-                        let gs = volume * gr;
-                        let g = d * gs;
-                        gsum += g;
-                        sq += g.length_squared();
-                        ch.nbr.push(j);
-                        ch.gx.push(g.x);
-                        ch.gy.push(g.y);
-                        ch.gz.push(g.z);
-                        c += 1;
+                        #[cfg(not(target_arch = "x86_64"))]
+                        unreachable!()
+                    } else {
+                        let mut rho = kernel.w0() * volume;
+                        let mut gsum = Vec3::ZERO;
+                        let mut sq = 0.0f32;
+                        let m = fc.select(xi, h2);
+                        let mut c = 0;
+                        for &k in &fc.sel[..m] {
+                            let j = fc.idx[k as usize];
+                            if j as usize == i {
+                                continue;
+                            }
+                            let d = xi - x[j as usize];
+                            let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                            rho += volume * w;
+                            let gs = volume * gr;
+                            let g = d * gs;
+                            gsum += g;
+                            sq += g.length_squared();
+                            ch.nbr.push(j);
+                            ch.gx.push(g.x);
+                            ch.gy.push(g.y);
+                            ch.gz.push(g.z);
+                            c += 1;
+                        }
+                        let mut gb = Vec3::ZERO;
+                        let m = bc.select(xi, h2);
+                        for &k in &bc.sel[..m] {
+                            let d = xi - boundary.x[bc.idx[k as usize] as usize];
+                            let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                            rho += boundary.volume * w;
+                            gb += d * (boundary.volume * gr);
+                        }
+                        (rho, gsum, sq, c as u32, gb, m as u32)
+                    };
+                    ch.offsets.push(ch.nbr.len() as u32);
+                    // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
+                    // (walls mirror the pressure, see `pressure`).
+                    let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
+                    out[i - ch.begin] = Local {
+                        density: rho,
+                        grad_b: gb,
+                        alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
+                        count,
+                        count_all: count + nb,
+                    };
+                    if let Some(vo) = vout.as_deref_mut() {
+                        let ki = kw[i];
+                        let p = ch.of(i);
+                        let mut a = gb * (2.0 * ki);
+                        #[cfg(target_arch = "x86_64")]
+                        if avx512 {
+                            // SAFETY: AVX-512F checked; list indices are particles of `kw`.
+                            a += unsafe { simd::pressure_sum(p, kw, ki) };
+                        }
+                        if !avx512 {
+                            for n in 0..p.len() {
+                                let (j, g) = p.get(n);
+                                a += g * (ki + kw[j]);
+                            }
+                        }
+                        vo[i - ch.begin] -= a * dt;
                     }
-                    let mut gb = Vec3::ZERO;
-                    let m = bc.select(xi, h2);
-                    for &k in &bc.sel[..m] {
-                        let d = xi - boundary.x[bc.idx[k as usize] as usize];
-                        let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                        rho += boundary.volume * w;
-                        gb += d * (boundary.volume * gr);
-                    }
-                    (rho, gsum, sq, c as u32, gb, m as u32)
-                };
-                ch.offsets.push(ch.nbr.len() as u32);
-                // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
-                // (walls mirror the pressure, see `pressure`).
-                let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
-                out[i - ch.begin] = Local {
-                    density: rho,
-                    grad_b: gb,
-                    alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
-                    count,
-                    count_all: count + nb,
-                };
+                }
             }
-        }
-    });
+        });
 }
 
 #[cfg(test)]
@@ -556,6 +599,7 @@ mod tests {
             1.0,
             &mut chunks,
             &mut local,
+            None,
         );
         for ch in &chunks {
             for i in ch.begin..ch.end {

@@ -14,7 +14,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::neighbors::{Chunk, Local, split_mut};
+use super::neighbors::{Chunk, Local, Pairs, split_mut};
 use super::simd;
 
 /// The divergence solve leaves particles with fewer neighbours (fluid and
@@ -39,37 +39,62 @@ pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec
     let parts = split_mut(chunks, v);
     let avx512 = simd::avx512();
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
-        for i in ch.begin..ch.end {
-            let ki = k[i];
-            let p = ch.of(i);
-            let mut a = local[i].grad_b * (2.0 * ki);
-            if avx512 {
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: AVX-512F checked; list indices are particles of `k`.
-                {
-                    a += unsafe { simd::pressure_sum(p, k, ki) };
-                }
-            } else {
-                for n in 0..p.len() {
-                    let (j, g) = p.get(n);
-                    a += g * (ki + k[j]);
-                }
-            }
-            out[i - ch.begin] -= a * dt;
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: AVX-512F checked; list indices are particles of `k`.
+            unsafe { apply_chunk_avx512(ch, local, k, out, dt) };
+            return;
         }
+        let _ = avx512;
+        apply_chunk(ch, local, k, out, dt, |p, ki| {
+            let mut a = Vec3::ZERO;
+            for n in 0..p.len() {
+                let (j, g) = p.get(n);
+                a += g * (ki + k[j]);
+            }
+            a
+        });
+    });
+}
+
+/// One chunk of [`apply_pressure`], with the fluid sum `sum(pairs, k_i)`.
+#[inline(always)]
+fn apply_chunk(
+    ch: &Chunk,
+    local: &[Local],
+    k: &[f32],
+    out: &mut [Vec3],
+    dt: f32,
+    sum: impl Fn(Pairs<'_>, f32) -> Vec3,
+) {
+    for i in ch.begin..ch.end {
+        let ki = k[i];
+        let a = local[i].grad_b * (2.0 * ki) + sum(ch.of(i), ki);
+        out[i - ch.begin] -= a * dt;
+    }
+}
+
+/// [`apply_chunk`] compiled for AVX-512 as a whole, so the per-particle
+/// vector sum is inlined (no call and register reset per particle).
+///
+/// # Safety
+/// AVX-512F; the chunk's list indices lie inside `k`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn apply_chunk_avx512(ch: &Chunk, local: &[Local], k: &[f32], out: &mut [Vec3], dt: f32) {
+    // SAFETY: forwarded from the caller.
+    apply_chunk(ch, local, k, out, dt, |p, ki| unsafe {
+        simd::pressure_sum(p, k, ki)
     });
 }
 
 /// Rate of change of ρ_i/ρ0 from the velocities (static walls):
 /// Σ_j V_j (v_i − v_j)·∇W_ij + v_i·Σ_b ψ_b ∇W_ib, 1/s. Writes it per
 /// particle through `f(i, rate, out)` and returns the chunk sums of what `f` reports.
-fn density_rate_pass(
-    chunks: &[Chunk],
-    local: &[Local],
-    v: &[Vec3],
-    out: &mut [f32],
-    f: impl Fn(usize, f32) -> (f32, f64) + Sync,
-) -> f64 {
+fn density_rate_pass<F>(chunks: &[Chunk], local: &[Local], v: &[Vec3], out: &mut [f32], f: F) -> f64
+where
+    F: Fn(usize, f32) -> (f32, f64) + Sync,
+{
     // The lists index particles 0..n: the gathers below rely on v covering them.
     assert_eq!(out.len(), v.len());
     let parts = split_mut(chunks, out);
@@ -78,32 +103,70 @@ fn density_rate_pass(
         .par_iter()
         .zip(parts)
         .map(|(ch, out)| {
-            let mut s = 0.0;
-            for i in ch.begin..ch.end {
-                let vi = v[i];
-                let p = ch.of(i);
-                let mut d = vi.dot(local[i].grad_b);
-                if avx512 {
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: AVX-512F checked; list indices are particles of `v`.
-                    {
-                        d += unsafe { simd::density_rate(p, v, vi) };
-                    }
-                } else {
-                    for n in 0..p.len() {
-                        let (j, g) = p.get(n);
-                        d += (vi - v[j]).dot(g);
-                    }
-                }
-                let (o, e) = f(i, d);
-                out[i - ch.begin] = o;
-                s += e;
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                // SAFETY: AVX-512F checked; list indices are particles of `v`.
+                return unsafe { rate_chunk_avx512(ch, local, v, out, &f) };
             }
-            s
+            let _ = avx512;
+            rate_chunk(ch, local, v, out, &f, |p, vi| {
+                let mut d = 0.0;
+                for n in 0..p.len() {
+                    let (j, g) = p.get(n);
+                    d += (vi - v[j]).dot(g);
+                }
+                d
+            })
         })
         .collect();
     // Chunk sums added in chunk order: independent of thread scheduling.
     sums.iter().sum()
+}
+
+/// One chunk of [`density_rate_pass`], with the fluid sum `sum(pairs, v_i)`.
+#[inline(always)]
+fn rate_chunk<F>(
+    ch: &Chunk,
+    local: &[Local],
+    v: &[Vec3],
+    out: &mut [f32],
+    f: &F,
+    sum: impl Fn(Pairs<'_>, Vec3) -> f32,
+) -> f64
+where
+    F: Fn(usize, f32) -> (f32, f64),
+{
+    let mut s = 0.0;
+    for i in ch.begin..ch.end {
+        let vi = v[i];
+        let d = vi.dot(local[i].grad_b) + sum(ch.of(i), vi);
+        let (o, e) = f(i, d);
+        out[i - ch.begin] = o;
+        s += e;
+    }
+    s
+}
+
+/// [`rate_chunk`] compiled for AVX-512 as a whole (see [`apply_chunk_avx512`]).
+///
+/// # Safety
+/// AVX-512F; the chunk's list indices lie inside `v`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn rate_chunk_avx512<F>(
+    ch: &Chunk,
+    local: &[Local],
+    v: &[Vec3],
+    out: &mut [f32],
+    f: &F,
+) -> f64
+where
+    F: Fn(usize, f32) -> (f32, f64),
+{
+    // SAFETY: forwarded from the caller.
+    rate_chunk(ch, local, v, out, f, |p, vi| unsafe {
+        simd::density_rate(p, v, vi)
+    })
 }
 
 /// Scratch of the DFSPH solves.
@@ -121,6 +184,12 @@ pub struct SolveSettings {
     pub max_iterations: u32,
     /// Fraction of last step's stiffness applied up front (warm start).
     pub warm_start: f32,
+    /// The caller already scaled the stiffness by `warm_start` and applied
+    /// it to the velocities, fused into the pass before the solve (the list
+    /// build for the divergence solve, the non-pressure forces for the
+    /// density solve): the applied pressure depends only on k and the
+    /// pairs, not on v, so it commutes with that pass and saves one pass.
+    pub warm_applied: bool,
 }
 
 impl Dfsph {
@@ -140,11 +209,13 @@ impl Dfsph {
         let n = v.len();
         self.dk.resize(n, 0.0);
         // Warm start from last step's stiffness.
-        for k in kv.iter_mut() {
-            *k *= s.warm_start;
-        }
-        if s.warm_start > 0.0 {
-            apply_pressure(chunks, local, kv, v, dt);
+        if !s.warm_applied {
+            for k in kv.iter_mut() {
+                *k *= s.warm_start;
+            }
+            if s.warm_start > 0.0 {
+                apply_pressure(chunks, local, kv, v, dt);
+            }
         }
         let mut it = 0;
         let mut err;
@@ -189,11 +260,13 @@ impl Dfsph {
     ) -> SolveStats {
         let n = v.len();
         self.dk.resize(n, 0.0);
-        for k in kd.iter_mut() {
-            *k *= s.warm_start;
-        }
-        if s.warm_start > 0.0 {
-            apply_pressure(chunks, local, kd, v, dt);
+        if !s.warm_applied {
+            for k in kd.iter_mut() {
+                *k *= s.warm_start;
+            }
+            if s.warm_start > 0.0 {
+                apply_pressure(chunks, local, kd, v, dt);
+            }
         }
         let inv_dt2 = 1.0 / (dt * dt);
         let mut it = 0;

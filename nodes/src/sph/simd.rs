@@ -286,6 +286,7 @@ mod x86 {
     ///
     /// # Safety
     /// AVX-512F; every index of the list lies inside `v`.
+    #[inline]
     #[target_feature(enable = "avx512f")]
     pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
         let n = p.len();
@@ -294,7 +295,6 @@ mod x86 {
             _mm512_set1_ps(vi.y),
             _mm512_set1_ps(vi.z),
         );
-        let three = _mm512_set1_epi32(3);
         let mut acc = _mm512_setzero_ps();
         let mut k = 0;
         while k < n {
@@ -306,7 +306,9 @@ mod x86 {
                 let gx = _mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k));
                 let gy = _mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k));
                 let gz = _mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k));
-                let (ux, uy, uz) = gather3(v, _mm512_mullo_epi32(j, three), lanes);
+                // 3j as j + 2j: vpmulld has a 10-cycle latency on the gather's path.
+                let j3 = _mm512_add_epi32(j, _mm512_add_epi32(j, j));
+                let (ux, uy, uz) = gather3(v, j3, lanes);
                 let d = _mm512_add_ps(
                     _mm512_add_ps(
                         _mm512_mul_ps(_mm512_sub_ps(vx, ux), gx),
@@ -326,6 +328,7 @@ mod x86 {
     ///
     /// # Safety
     /// AVX-512F; every index of the list lies inside `kk`.
+    #[inline]
     #[target_feature(enable = "avx512f")]
     pub unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
         let n = p.len();

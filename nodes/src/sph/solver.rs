@@ -9,7 +9,7 @@ use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
-    BoundarySet, CellIndex, Chunk, Grid, Local, build_lists, make_chunks, sort_by_cell,
+    BoundarySet, CellIndex, Chunk, Grid, Local, WarmStart, build_lists, make_chunks, sort_by_cell,
 };
 use super::pressure::{Dfsph, SolveSettings, apply_pressure, wcsph_stiffness};
 
@@ -215,8 +215,10 @@ impl Solver {
         self.settings.rest_density * self.volume
     }
 
-    /// Sorts the state along the z-order curve and rebuilds the neighbour lists.
-    fn neighbours(&mut self) {
+    /// Sorts the state along the z-order curve and rebuilds the neighbour
+    /// lists; for DFSPH with the divergence solve, applies its warm start
+    /// (`warm_start` × last stiffness) over `dt` in the same pass.
+    fn neighbours(&mut self, dt: f32, warm_start: f32) {
         sort_by_cell(
             &self.grid,
             &self.x,
@@ -241,6 +243,14 @@ impl Solver {
             self.volume as f32,
             &mut self.chunks,
             &mut self.local,
+            (warm_start > 0.0).then(|| {
+                self.kv.iter_mut().for_each(|k| *k *= warm_start);
+                WarmStart {
+                    k: &self.kv,
+                    v: &mut self.v,
+                    dt,
+                }
+            }),
         );
     }
 
@@ -293,7 +303,23 @@ impl Solver {
             stats.phase_ms[slot] += (now - clock).as_secs_f64() * 1e3;
             clock = now;
         };
-        self.neighbours();
+        let solve = |tolerance| SolveSettings {
+            tolerance,
+            min_iterations: st.min_iterations,
+            max_iterations: st.max_iterations,
+            warm_start: 0.5,
+            warm_applied: false,
+        };
+        let divergence = st.scheme == Scheme::Dfsph && st.divergence_solve;
+        // The divergence solve's warm start rides along with the list build.
+        self.neighbours(
+            dt,
+            if divergence {
+                solve(0.0).warm_start
+            } else {
+                0.0
+            },
+        );
         lap(0, stats);
         let n = self.x.len();
         // Density error of the current positions.
@@ -314,20 +340,17 @@ impl Solver {
         stats.density_error = sum / n as f64;
         stats.density_error_max = max;
 
-        let solve = |tolerance| SolveSettings {
-            tolerance,
-            min_iterations: st.min_iterations,
-            max_iterations: st.max_iterations,
-            warm_start: 0.5,
-        };
-        if st.scheme == Scheme::Dfsph && st.divergence_solve {
+        if divergence {
             let s = self.dfsph.divergence(
                 &self.chunks,
                 &self.local,
                 &mut self.v,
                 &mut self.kv,
                 dt,
-                solve(st.divergence_tolerance),
+                SolveSettings {
+                    warm_applied: true,
+                    ..solve(st.divergence_tolerance)
+                },
             );
             stats.divergence_iterations += s.iterations;
         } else {
@@ -364,6 +387,12 @@ impl Solver {
             xsph: inputs.xsph as f32,
         };
         self.tmp3.resize(n, Vec3::ZERO);
+        // The density solve's warm start rides along with the forces.
+        let fused_warm = st.scheme == Scheme::Dfsph;
+        if fused_warm {
+            let w = solve(0.0).warm_start;
+            self.kd.iter_mut().for_each(|k| *k *= w);
+        }
         integrate_forces(
             &self.chunks,
             &self.local,
@@ -374,6 +403,7 @@ impl Solver {
             cohesion,
             &self.kernel,
             &fs,
+            if fused_warm { &self.kd } else { &[] },
             dt,
             &mut self.tmp3,
         );
@@ -389,7 +419,10 @@ impl Solver {
                     &mut self.v,
                     &mut self.kd,
                     dt,
-                    solve(st.density_tolerance),
+                    SolveSettings {
+                        warm_applied: true,
+                        ..solve(st.density_tolerance)
+                    },
                 );
                 stats.density_iterations += s.iterations;
                 stats.solver_error = s.error;

@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{Chunk, Local, split_mut};
+use super::simd;
 
 /// Coefficients of the non-pressure forces.
 #[derive(Clone, Copy, Debug)]
@@ -81,7 +82,20 @@ pub fn integrate_forces(
     let mass = s.rest_density * s.volume;
     let tension = s.gamma > 0.0 && !normals.is_empty();
     let parts = split_mut(chunks, v_out);
+    // Viscosity (and the warm start) alone, the common case, has a vector loop.
+    let simple = !tension && s.xsph == 0.0;
+    let avx512 = simple && simd::avx512();
+    assert!(x.len() == v.len());
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: AVX-512F checked; list indices are particles of x, v and warm.
+            unsafe {
+                viscosity_chunk_avx512(ch, local, x, v, external, s, warm, eps, visc, dt, out)
+            };
+            return;
+        }
+        let _ = avx512;
         for i in ch.begin..ch.end {
             let (xi, vi) = (x[i], v[i]);
             let p = ch.of(i);
@@ -124,4 +138,44 @@ pub fn integrate_forces(
             out[i - ch.begin] = vi + a * dt + ax * (s.xsph * s.volume);
         }
     });
+}
+
+/// The chunk loop of [`integrate_forces`] for viscosity without surface
+/// tension or XSPH, compiled for AVX-512 as a whole (same terms as the
+/// scalar loop).
+///
+/// # Safety
+/// AVX-512F; the chunk's list indices lie inside `x`, `v` (same length) and
+/// `warm` (unless empty).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn viscosity_chunk_avx512(
+    ch: &Chunk,
+    local: &[Local],
+    x: &[Vec3],
+    v: &[Vec3],
+    external: &[Vec3],
+    s: &ForceSettings,
+    warm: &[f32],
+    eps: f32,
+    visc: f32,
+    dt: f32,
+    out: &mut [Vec3],
+) {
+    for i in ch.begin..ch.end {
+        let (xi, vi) = (x[i], v[i]);
+        let mut a = s.gravity;
+        if let Some(e) = external.get(i) {
+            a += *e;
+        }
+        let ki = warm.get(i).copied().unwrap_or(0.0);
+        // SAFETY: forwarded from the caller.
+        let (av, ap) = unsafe { simd::viscosity_sum(ch.of(i), x, v, warm, xi, vi, ki, eps) };
+        a += av * visc;
+        if !warm.is_empty() {
+            a -= ap + local[i].grad_b * (2.0 * ki);
+        }
+        out[i - ch.begin] = vi + a * dt;
+    }
 }

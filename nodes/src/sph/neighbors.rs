@@ -259,9 +259,29 @@ pub struct Local {
     pub count_all: u32,
 }
 
+/// Positions as struct of arrays, m.
+#[derive(Default)]
+pub struct Soa {
+    pub x: Vec<f32>,
+    pub y: Vec<f32>,
+    pub z: Vec<f32>,
+}
+
+impl Soa {
+    pub fn new(p: &[Vec3]) -> Soa {
+        Soa {
+            x: p.iter().map(|p| p.x).collect(),
+            y: p.iter().map(|p| p.y).collect(),
+            z: p.iter().map(|p| p.z).collect(),
+        }
+    }
+}
+
 /// Static boundary particles, sorted into the same grid once.
 pub struct BoundarySet {
     pub x: Vec<Vec3>,
+    /// The same positions as struct of arrays (candidate gathering copies runs of them).
+    pub soa: Soa,
     pub cells: CellIndex,
     /// Volume ψ_b of each boundary particle, m³.
     pub volume: f32,
@@ -273,8 +293,14 @@ impl BoundarySet {
         let mut cells = CellIndex::default();
         let mut perm = Vec::new();
         sort_by_cell(grid, &x, &mut keys, &mut cells, &mut perm);
-        let x = perm.iter().map(|&p| x[p as usize]).collect();
-        BoundarySet { x, cells, volume }
+        let x: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
+        let soa = Soa::new(&x);
+        BoundarySet {
+            x,
+            soa,
+            cells,
+            volume,
+        }
     }
 }
 
@@ -336,12 +362,12 @@ impl Candidates {
         self.z.clear();
         self.idx.clear();
     }
-    fn extend(&mut self, x: &[Vec3], first: u32) {
-        // Sized extends (one reservation each), not element pushes.
-        self.x.extend(x.iter().map(|p| p.x));
-        self.y.extend(x.iter().map(|p| p.y));
-        self.z.extend(x.iter().map(|p| p.z));
-        self.idx.extend(first..first + x.len() as u32);
+    /// Appends the points `range` of `soa` (plain copies of contiguous runs).
+    fn extend(&mut self, soa: &Soa, range: std::ops::Range<usize>) {
+        self.x.extend_from_slice(&soa.x[range.clone()]);
+        self.y.extend_from_slice(&soa.y[range.clone()]);
+        self.z.extend_from_slice(&soa.z[range.clone()]);
+        self.idx.extend(range.start as u32..range.end as u32);
     }
     /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`,
     /// in candidate order (the scalar path; [`simd::select`] is the AVX-512
@@ -445,6 +471,8 @@ pub fn build_lists(
         r_min: 1e-9 * h,
     };
     let (cf, cw) = (consts(volume), consts(boundary.volume));
+    // Candidates are gathered cell by cell as runs of these.
+    let xs = Soa::new(x);
     chunks
         .par_iter_mut()
         .zip(parts)
@@ -472,12 +500,12 @@ pub fn build_lists(
                         cells.start[r as usize] as usize,
                         cells.start[r as usize + 1] as usize,
                     );
-                    fc.extend(&x[a..b], a as u32);
+                    fc.extend(&xs, a..b);
                     let (a, b) = (
                         cb.start[r as usize] as usize,
                         cb.start[r as usize + 1] as usize,
                     );
-                    bc.extend(&boundary.x[a..b], a as u32);
+                    bc.extend(&boundary.soa, a..b);
                 }
                 hits.reserve(fc.x.len().max(bc.x.len()));
                 for i in p0..p1 {

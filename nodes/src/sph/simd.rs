@@ -368,4 +368,93 @@ mod x86 {
             _mm512_reduce_add_ps(az),
         )
     }
+
+    /// Over one particle's list: Σ_j V_j ∇W_ij (v_ij·x_ij)/(|x_ij|² + eps)
+    /// (the viscosity sum of `forces::integrate_forces`, before its factor)
+    /// and, if `kk` is not empty, Σ_j (k_i + k_j) V_j ∇W_ij (see [`pressure_sum`]).
+    ///
+    /// # Safety
+    /// AVX-512F; every index of the list lies inside `x`, `v` and `kk`
+    /// (unless empty).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn viscosity_sum(
+        p: Pairs<'_>,
+        x: &[Vec3],
+        v: &[Vec3],
+        kk: &[f32],
+        xi: Vec3,
+        vi: Vec3,
+        ki: f32,
+        eps: f32,
+    ) -> (Vec3, Vec3) {
+        let n = p.len();
+        let warm = !kk.is_empty();
+        let (xx, xy, xz) = (
+            _mm512_set1_ps(xi.x),
+            _mm512_set1_ps(xi.y),
+            _mm512_set1_ps(xi.z),
+        );
+        let (vx, vy, vz) = (
+            _mm512_set1_ps(vi.x),
+            _mm512_set1_ps(vi.y),
+            _mm512_set1_ps(vi.z),
+        );
+        let (veps, vki) = (_mm512_set1_ps(eps), _mm512_set1_ps(ki));
+        let z = _mm512_setzero_ps();
+        let (mut ax, mut ay, mut az) = (z, z, z);
+        let (mut px, mut py, mut pz) = (z, z, z);
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads inside the slices (all of length n); gathered
+            // indices are list entries.
+            unsafe {
+                let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
+                let j3 = _mm512_add_epi32(j, _mm512_add_epi32(j, j));
+                let (qx, qy, qz) = gather3(x, j3, lanes);
+                let (ux, uy, uz) = gather3(v, j3, lanes);
+                let gx = _mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k));
+                let gy = _mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k));
+                let gz = _mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k));
+                let (dx, dy, dz) = (
+                    _mm512_sub_ps(xx, qx),
+                    _mm512_sub_ps(xy, qy),
+                    _mm512_sub_ps(xz, qz),
+                );
+                let r2 = _mm512_add_ps(
+                    _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                    _mm512_mul_ps(dz, dz),
+                );
+                let vd = _mm512_add_ps(
+                    _mm512_add_ps(
+                        _mm512_mul_ps(_mm512_sub_ps(vx, ux), dx),
+                        _mm512_mul_ps(_mm512_sub_ps(vy, uy), dy),
+                    ),
+                    _mm512_mul_ps(_mm512_sub_ps(vz, uz), dz),
+                );
+                let f = _mm512_maskz_div_ps(lanes, vd, _mm512_add_ps(r2, veps));
+                ax = _mm512_add_ps(ax, _mm512_mul_ps(gx, f));
+                ay = _mm512_add_ps(ay, _mm512_mul_ps(gy, f));
+                az = _mm512_add_ps(az, _mm512_mul_ps(gz, f));
+                if warm {
+                    let kj = _mm512_mask_i32gather_ps::<4>(z, lanes, j, kk.as_ptr());
+                    let s = _mm512_add_ps(vki, kj);
+                    px = _mm512_add_ps(px, _mm512_mul_ps(gx, s));
+                    py = _mm512_add_ps(py, _mm512_mul_ps(gy, s));
+                    pz = _mm512_add_ps(pz, _mm512_mul_ps(gz, s));
+                }
+            }
+            k += 16;
+        }
+        let sum3 = |a, b, c| {
+            Vec3::new(
+                _mm512_reduce_add_ps(a),
+                _mm512_reduce_add_ps(b),
+                _mm512_reduce_add_ps(c),
+            )
+        };
+        (sum3(ax, ay, az), sum3(px, py, pz))
+    }
 }

@@ -98,6 +98,7 @@ mod x86 {
     /// # Safety
     /// The CPU must support AVX-512F; `hits` must hold `xs.len() + 16` slots.
     #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
     pub unsafe fn select(
         xs: &[f32],
         ys: &[f32],

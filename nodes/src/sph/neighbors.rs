@@ -270,9 +270,9 @@ pub struct Soa {
 impl Soa {
     pub fn new(p: &[Vec3]) -> Soa {
         Soa {
-            x: p.iter().map(|p| p.x).collect(),
-            y: p.iter().map(|p| p.y).collect(),
-            z: p.iter().map(|p| p.z).collect(),
+            x: p.par_iter().map(|p| p.x).collect(),
+            y: p.par_iter().map(|p| p.y).collect(),
+            z: p.par_iter().map(|p| p.z).collect(),
         }
     }
 }

@@ -21,14 +21,13 @@ pub fn avx512() -> bool {
 }
 
 /// Candidates within the support radius of one particle, compacted as
-/// struct of arrays: offsets d = x_i − x_j, squared distance, index.
+/// struct of arrays: offsets d = x_i − x_j and index.
 /// Buffers keep 16 slots of slack past `len` for full-width stores.
 #[derive(Default)]
 pub struct Hits {
     pub dx: Vec<f32>,
     pub dy: Vec<f32>,
     pub dz: Vec<f32>,
-    pub r2: Vec<f32>,
     pub idx: Vec<u32>,
     /// V_j ∇W_ij of each hit by component (filled by [`kernel_sums`]), 1/m.
     pub gx: Vec<f32>,
@@ -44,7 +43,6 @@ impl Hits {
             &mut self.dx,
             &mut self.dy,
             &mut self.dz,
-            &mut self.r2,
             &mut self.gx,
             &mut self.gy,
             &mut self.gz,
@@ -112,7 +110,7 @@ mod x86 {
         let n = xs.len();
         assert!(ys.len() == n && zs.len() == n && ids.len() == n);
         assert!(hits.dx.len() >= n + 16 && hits.idx.len() >= n + 16);
-        assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16 && hits.r2.len() >= n + 16);
+        assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16);
         let (px, py, pz) = (
             _mm512_set1_ps(p.x),
             _mm512_set1_ps(p.y),
@@ -157,10 +155,6 @@ mod x86 {
                     hits.dz.as_mut_ptr().add(m),
                     _mm512_maskz_compress_ps(mask, dz),
                 );
-                _mm512_storeu_ps(
-                    hits.r2.as_mut_ptr().add(m),
-                    _mm512_maskz_compress_ps(mask, r2),
-                );
                 _mm512_storeu_epi32(
                     hits.idx.as_mut_ptr().add(m) as *mut i32,
                     _mm512_maskz_compress_epi32(mask, id),
@@ -181,7 +175,6 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn kernel_sums(hits: &mut Hits, m: usize, c: SplineConsts) -> (f32, Vec3, f32) {
         assert!(hits.gx.len() >= m + 16 && hits.gy.len() >= m + 16 && hits.gz.len() >= m + 16);
-        assert!(hits.r2.len() >= m + 16);
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
         let inv_h = _mm512_set1_ps(c.inv_h);
         let one = _mm512_set1_ps(1.0);
@@ -205,10 +198,16 @@ mod x86 {
             let lanes = tail(m - k);
             // SAFETY: masked loads of lanes k..m, full store inside m + 16 slots.
             unsafe {
-                let r2 = _mm512_maskz_loadu_ps(lanes, hits.r2.as_ptr().add(k));
                 let dx = _mm512_maskz_loadu_ps(lanes, hits.dx.as_ptr().add(k));
                 let dy = _mm512_maskz_loadu_ps(lanes, hits.dy.as_ptr().add(k));
                 let dz = _mm512_maskz_loadu_ps(lanes, hits.dz.as_ptr().add(k));
+                // r² again (same operations as the filter) rather than one more
+                // compress per candidate block there: the compresses are what
+                // the filter is bound by.
+                let r2 = _mm512_add_ps(
+                    _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                    _mm512_mul_ps(dz, dz),
+                );
                 let r = _mm512_sqrt_ps(r2);
                 let q = _mm512_mul_ps(r, inv_h);
                 let a = _mm512_sub_ps(one, q);

@@ -466,24 +466,32 @@ impl Solver {
     ) {
         let n = self.x.len();
         let rho0 = self.settings.rest_density as f32;
-        pos.resize(n, Vec3::ZERO);
-        vel.resize(n, Vec3::ZERO);
-        dens.resize(n, 0.0);
-        press.resize(n, 0.0);
         let has_local = self.local.len() == n;
-        for i in 0..n {
-            let e = self.id[i] as usize;
-            pos[e] = self.x[i];
-            vel[e] = self.v[i];
-            let r = if has_local {
+        // Sorted slot of each external index, then parallel gathers (the
+        // serial scatter was a visible share of a step on two threads).
+        let mut slot = vec![0u32; n];
+        for (i, &e) in self.id.iter().enumerate() {
+            slot[e as usize] = i as u32;
+        }
+        let density = |i: usize| {
+            if has_local {
                 self.local[i].density
             } else {
                 1.0
-            };
-            dens[e] = r * rho0;
+            }
+        };
+        pos.clear();
+        pos.par_extend(slot.par_iter().map(|&i| self.x[i as usize]));
+        vel.clear();
+        vel.par_extend(slot.par_iter().map(|&i| self.v[i as usize]));
+        dens.clear();
+        dens.par_extend(slot.par_iter().map(|&i| density(i as usize) * rho0));
+        press.clear();
+        press.par_extend(slot.par_iter().map(|&i| {
+            let (i, r) = (i as usize, density(i as usize));
             // p = k ρ² / ρ0 with ρ = ρ0 r
-            press[e] = (self.kd[i] + self.kv[i]) * r * r * rho0;
-        }
+            (self.kd[i] + self.kv[i]) * r * r * rho0
+        }));
     }
 }
 

@@ -363,7 +363,20 @@ impl Candidates {
         self.idx.clear();
     }
     /// Appends the points `range` of `soa` (plain copies of contiguous runs).
-    fn extend(&mut self, soa: &Soa, range: std::ops::Range<usize>) {
+    #[inline(always)]
+    fn extend(&mut self, soa: &Soa, range: std::ops::Range<usize>, avx512: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: AVX-512F checked by the caller.
+            unsafe {
+                simd::append32(&mut self.x, &soa.x[range.clone()]);
+                simd::append32(&mut self.y, &soa.y[range.clone()]);
+                simd::append32(&mut self.z, &soa.z[range.clone()]);
+            }
+            self.idx.extend(range.start as u32..range.end as u32);
+            return;
+        }
+        let _ = avx512;
         self.x.extend_from_slice(&soa.x[range.clone()]);
         self.y.extend_from_slice(&soa.y[range.clone()]);
         self.z.extend_from_slice(&soa.z[range.clone()]);
@@ -413,10 +426,10 @@ fn fluid_and_wall_sums_avx512(
     unsafe {
         let m = simd::select(&fc.x, &fc.y, &fc.z, &fc.idx, xi, i as u32, h2, hits);
         let (rho_f, gsum, sq) = simd::kernel_sums(hits, m, cf);
-        ch.nbr.extend_from_slice(&hits.idx[..m]);
-        ch.gx.extend_from_slice(&hits.gx[..m]);
-        ch.gy.extend_from_slice(&hits.gy[..m]);
-        ch.gz.extend_from_slice(&hits.gz[..m]);
+        simd::append32(&mut ch.nbr, &hits.idx[..m]);
+        simd::append32(&mut ch.gx, &hits.gx[..m]);
+        simd::append32(&mut ch.gy, &hits.gy[..m]);
+        simd::append32(&mut ch.gz, &hits.gz[..m]);
         let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits);
         let (rho_b, gb, _) = simd::kernel_sums(hits, mb, cw);
         // Self term W(0) V = kv.
@@ -461,7 +474,6 @@ pub fn build_lists(
         }
         None => (0..chunks.len()).map(|_| None).collect(),
     };
-    let cb = &boundary.cells;
     let avx512 = simd::avx512();
     let h = kernel.h();
     let consts = |v: f32| simd::SplineConsts {
@@ -473,115 +485,195 @@ pub fn build_lists(
     let (cf, cw) = (consts(volume), consts(boundary.volume));
     // Candidates are gathered cell by cell as runs of these.
     let xs = Soa::new(x);
+    let cx = BuildCx {
+        grid,
+        cells,
+        x,
+        xs: &xs,
+        boundary,
+        kernel,
+        volume,
+        h2,
+        cf,
+        cw,
+        kw,
+        dt,
+    };
     chunks
         .par_iter_mut()
         .zip(parts)
         .zip(vparts)
-        .for_each(|((ch, out), mut vout)| {
-            ch.clear();
-            ch.offsets.push(0);
-            let mut around = Vec::with_capacity(27);
-            let mut fc = Candidates::default();
-            let mut bc = Candidates::default();
-            let mut hits = simd::Hits::default();
-            for c in ch.cell_begin..ch.cell_end {
-                let (p0, p1) = (
-                    cells.start[c as usize] as usize,
-                    cells.start[c as usize + 1] as usize,
-                );
-                if p0 == p1 {
-                    continue;
+        .for_each(|((ch, out), vout)| {
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                // SAFETY: AVX-512F checked.
+                unsafe { build_chunk_avx512(&cx, ch, out, vout) };
+                return;
+            }
+            build_chunk(&cx, ch, out, vout, false)
+        });
+}
+
+/// What [`build_chunk`] reads besides its chunk.
+#[derive(Clone, Copy)]
+struct BuildCx<'a> {
+    grid: &'a Grid,
+    cells: &'a CellIndex,
+    x: &'a [Vec3],
+    xs: &'a Soa,
+    boundary: &'a BoundarySet,
+    kernel: &'a CubicSpline,
+    volume: f32,
+    h2: f32,
+    cf: simd::SplineConsts,
+    cw: simd::SplineConsts,
+    kw: &'a [f32],
+    dt: f32,
+}
+
+/// One chunk of [`build_lists`].
+#[inline(always)]
+fn build_chunk(
+    cx: &BuildCx<'_>,
+    ch: &mut Chunk,
+    out: &mut [Local],
+    mut vout: Option<&mut [Vec3]>,
+    avx512: bool,
+) {
+    let BuildCx {
+        grid,
+        cells,
+        x,
+        xs,
+        boundary,
+        kernel,
+        volume,
+        h2,
+        cf,
+        cw,
+        kw,
+        dt,
+    } = *cx;
+    let cb = &boundary.cells;
+    ch.clear();
+    ch.offsets.push(0);
+    let mut around = Vec::with_capacity(27);
+    let mut fc = Candidates::default();
+    let mut bc = Candidates::default();
+    let mut hits = simd::Hits::default();
+    for c in ch.cell_begin..ch.cell_end {
+        let (p0, p1) = (
+            cells.start[c as usize] as usize,
+            cells.start[c as usize + 1] as usize,
+        );
+        if p0 == p1 {
+            continue;
+        }
+        grid.around(c, &mut around);
+        fc.clear();
+        bc.clear();
+        for &r in &around {
+            let (a, b) = (
+                cells.start[r as usize] as usize,
+                cells.start[r as usize + 1] as usize,
+            );
+            fc.extend(xs, a..b, avx512);
+            let (a, b) = (
+                cb.start[r as usize] as usize,
+                cb.start[r as usize + 1] as usize,
+            );
+            bc.extend(&boundary.soa, a..b, avx512);
+        }
+        hits.reserve(fc.x.len().max(bc.x.len()));
+        for i in p0..p1 {
+            let xi = x[i];
+            let (rho, gsum, sq, count, gb, nb) = if avx512 {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    fluid_and_wall_sums_avx512(i, xi, h2, &fc, &bc, &mut hits, cf, cw, ch)
                 }
-                grid.around(c, &mut around);
-                fc.clear();
-                bc.clear();
-                for &r in &around {
-                    let (a, b) = (
-                        cells.start[r as usize] as usize,
-                        cells.start[r as usize + 1] as usize,
-                    );
-                    fc.extend(&xs, a..b);
-                    let (a, b) = (
-                        cb.start[r as usize] as usize,
-                        cb.start[r as usize + 1] as usize,
-                    );
-                    bc.extend(&boundary.soa, a..b);
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!()
+            } else {
+                let mut rho = kernel.w0() * volume;
+                let mut gsum = Vec3::ZERO;
+                let mut sq = 0.0f32;
+                let m = fc.select(xi, h2);
+                let mut c = 0;
+                for &k in &fc.sel[..m] {
+                    let j = fc.idx[k as usize];
+                    if j as usize == i {
+                        continue;
+                    }
+                    let d = xi - x[j as usize];
+                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                    rho += volume * w;
+                    let gs = volume * gr;
+                    let g = d * gs;
+                    gsum += g;
+                    sq += g.length_squared();
+                    ch.nbr.push(j);
+                    ch.gx.push(g.x);
+                    ch.gy.push(g.y);
+                    ch.gz.push(g.z);
+                    c += 1;
                 }
-                hits.reserve(fc.x.len().max(bc.x.len()));
-                for i in p0..p1 {
-                    let xi = x[i];
-                    let (rho, gsum, sq, count, gb, nb) = if avx512 {
-                        #[cfg(target_arch = "x86_64")]
-                        {
-                            fluid_and_wall_sums_avx512(i, xi, h2, &fc, &bc, &mut hits, cf, cw, ch)
-                        }
-                        #[cfg(not(target_arch = "x86_64"))]
-                        unreachable!()
-                    } else {
-                        let mut rho = kernel.w0() * volume;
-                        let mut gsum = Vec3::ZERO;
-                        let mut sq = 0.0f32;
-                        let m = fc.select(xi, h2);
-                        let mut c = 0;
-                        for &k in &fc.sel[..m] {
-                            let j = fc.idx[k as usize];
-                            if j as usize == i {
-                                continue;
-                            }
-                            let d = xi - x[j as usize];
-                            let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                            rho += volume * w;
-                            let gs = volume * gr;
-                            let g = d * gs;
-                            gsum += g;
-                            sq += g.length_squared();
-                            ch.nbr.push(j);
-                            ch.gx.push(g.x);
-                            ch.gy.push(g.y);
-                            ch.gz.push(g.z);
-                            c += 1;
-                        }
-                        let mut gb = Vec3::ZERO;
-                        let m = bc.select(xi, h2);
-                        for &k in &bc.sel[..m] {
-                            let d = xi - boundary.x[bc.idx[k as usize] as usize];
-                            let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                            rho += boundary.volume * w;
-                            gb += d * (boundary.volume * gr);
-                        }
-                        (rho, gsum, sq, c as u32, gb, m as u32)
-                    };
-                    ch.offsets.push(ch.nbr.len() as u32);
-                    // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
-                    // (walls mirror the pressure, see `pressure`).
-                    let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
-                    out[i - ch.begin] = Local {
-                        density: rho,
-                        grad_b: gb,
-                        alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
-                        count,
-                        count_all: count + nb,
-                    };
-                    if let Some(vo) = vout.as_deref_mut() {
-                        let ki = kw[i];
-                        let p = ch.of(i);
-                        let mut a = gb * (2.0 * ki);
-                        #[cfg(target_arch = "x86_64")]
-                        if avx512 {
-                            // SAFETY: AVX-512F checked; list indices are particles of `kw`.
-                            a += unsafe { simd::pressure_sum(p, kw, ki) };
-                        }
-                        if !avx512 {
-                            for n in 0..p.len() {
-                                let (j, g) = p.get(n);
-                                a += g * (ki + kw[j]);
-                            }
-                        }
-                        vo[i - ch.begin] -= a * dt;
+                let mut gb = Vec3::ZERO;
+                let m = bc.select(xi, h2);
+                for &k in &bc.sel[..m] {
+                    let d = xi - boundary.x[bc.idx[k as usize] as usize];
+                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                    rho += boundary.volume * w;
+                    gb += d * (boundary.volume * gr);
+                }
+                (rho, gsum, sq, c as u32, gb, m as u32)
+            };
+            ch.offsets.push(ch.nbr.len() as u32);
+            // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
+            // (walls mirror the pressure, see `pressure`).
+            let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
+            out[i - ch.begin] = Local {
+                density: rho,
+                grad_b: gb,
+                alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
+                count,
+                count_all: count + nb,
+            };
+            if let Some(vo) = vout.as_deref_mut() {
+                let ki = kw[i];
+                let p = ch.of(i);
+                let mut a = gb * (2.0 * ki);
+                #[cfg(target_arch = "x86_64")]
+                if avx512 {
+                    // SAFETY: AVX-512F checked; list indices are particles of `kw`.
+                    a += unsafe { simd::pressure_sum(p, kw, ki) };
+                }
+                if !avx512 {
+                    for n in 0..p.len() {
+                        let (j, g) = p.get(n);
+                        a += g * (ki + kw[j]);
                     }
                 }
+                vo[i - ch.begin] -= a * dt;
             }
-        });
+        }
+    }
+}
+
+/// [`build_chunk`] compiled for AVX-512 as a whole, so the filter, the
+/// kernel sums and the short copies inline (no call per particle or run).
+///
+/// # Safety
+/// AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn build_chunk_avx512(
+    cx: &BuildCx<'_>,
+    ch: &mut Chunk,
+    out: &mut [Local],
+    vout: Option<&mut [Vec3]>,
+) {
+    build_chunk(cx, ch, out, vout, true)
 }
 
 #[cfg(test)]

@@ -95,6 +95,7 @@ mod x86 {
     ///
     /// # Safety
     /// The CPU must support AVX-512F; `hits` must hold `xs.len() + 16` slots.
+    #[inline]
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn select(
@@ -172,6 +173,7 @@ mod x86 {
     ///
     /// # Safety
     /// The CPU must support AVX-512F; `hits` must hold `m + 16` slots.
+    #[inline]
     #[target_feature(enable = "avx512f")]
     pub unsafe fn kernel_sums(hits: &mut Hits, m: usize, c: SplineConsts) -> (f32, Vec3, f32) {
         assert!(hits.gx.len() >= m + 16 && hits.gy.len() >= m + 16 && hits.gz.len() >= m + 16);
@@ -456,5 +458,34 @@ mod x86 {
             )
         };
         (sum3(ax, ay, az), sum3(px, py, pz))
+    }
+
+    /// Appends `src` to `dst` with masked 16-lane moves: the runs copied
+    /// while building the lists are a few dozen elements, where a call to
+    /// `memcpy` costs more than the copy.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn append32<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
+        assert_eq!(std::mem::size_of::<T>(), 4);
+        let n = src.len();
+        dst.reserve(n);
+        let len = dst.len();
+        let (from, to) = (src.as_ptr() as *const f32, dst.as_mut_ptr() as *mut f32);
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked lanes stay inside `src` and inside the reserved
+            // capacity of `dst`; T is a plain 4-byte value (f32 or u32).
+            unsafe {
+                let a = _mm512_maskz_loadu_ps(lanes, from.add(k));
+                _mm512_mask_storeu_ps(to.add(len + k), lanes, a);
+            }
+            k += 16;
+        }
+        // SAFETY: the n elements after `len` were written above.
+        unsafe { dst.set_len(len + n) };
     }
 }

@@ -81,7 +81,9 @@ pub struct StepStats {
     /// Kinetic energy, J.
     pub kinetic_energy: f64,
     /// Wall time of the phases, ms: neighbour search (sort, lists,
-    /// densities), divergence solve, non-pressure forces, pressure solve, integration.
+    /// densities, and the divergence solve's warm start fused into it),
+    /// divergence solve, non-pressure forces (with the density solve's warm
+    /// start), pressure solve, integration.
     pub phase_ms: [f64; 5],
 }
 

@@ -6,18 +6,25 @@
 //! depend on the number of threads (they differ from the scalar path in
 //! the last bits, as any reordered float sum does).
 
-/// Whether the AVX-512F loops can run on this CPU (detected once; the
-/// standard library caches the CPUID answer).
+/// Whether the AVX-512F loops can run on this CPU (detected once), unless
+/// the environment variable `FERROFLOW_SPH_SCALAR` is set: then the scalar
+/// reference loops run everywhere (to test them on machines with AVX-512:
+/// `FERROFLOW_SPH_SCALAR=1 cargo test --release -p ferroflow-nodes sph`).
 #[inline]
 pub fn avx512() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| {
+        let scalar = std::env::var_os("FERROFLOW_SPH_SCALAR").is_some();
+        #[cfg(target_arch = "x86_64")]
+        {
+            !scalar && std::arch::is_x86_feature_detected!("avx512f")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = scalar;
+            false
+        }
+    })
 }
 
 /// Candidates within the support radius of one particle, compacted as

@@ -81,11 +81,12 @@ pub fn integrate_forces(
     let visc = 10.0 * s.viscosity;
     let mass = s.rest_density * s.volume;
     let tension = s.gamma > 0.0 && !normals.is_empty();
+    // List indices are below the chunks' end, which `split_mut` checks against v_out.
+    assert!(x.len() == v.len() && v.len() == v_out.len());
     let parts = split_mut(chunks, v_out);
     // Viscosity (and the warm start) alone, the common case, has a vector loop.
     let simple = !tension && s.xsph == 0.0;
     let avx512 = simple && simd::avx512();
-    assert!(x.len() == v.len());
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         #[cfg(target_arch = "x86_64")]
         if avx512 {

@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{Chunk, Local, split_mut};
+use super::simd;
 
 /// Coefficients of the non-pressure forces.
 #[derive(Clone, Copy, Debug)]
@@ -37,17 +38,12 @@ pub fn cohesion_coefficient(sigma: f64, rest_density: f64, kernel: &Cohesion) ->
 }
 
 /// Surface normals n_i = h Σ_j V_j ∇W_ij (Akinci et al. 2013, Eq. 5).
-pub fn normals(chunks: &[Chunk], x: &[Vec3], h: f32, n: &mut [Vec3]) {
+pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
     let parts = split_mut(chunks, n);
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
         for i in ch.begin..ch.end {
-            let (nb, g) = ch.of(i);
-            let xi = x[i];
-            let sum: Vec3 = nb
-                .iter()
-                .zip(g)
-                .map(|(&j, &gs)| (xi - x[j as usize]) * gs)
-                .sum();
+            let p = ch.of(i);
+            let sum: Vec3 = (0..p.len()).map(|k| p.get(k).1).sum();
             out[i - ch.begin] = sum * h;
         }
     });
@@ -62,6 +58,9 @@ pub fn normals(chunks: &[Chunk], x: &[Vec3], h: f32, n: &mut [Vec3]) {
 /// XSPH (ε > 0) blends each velocity towards its neighbours' — numerical
 /// damping of particle noise, off by default.
 /// `external` is an acceleration per particle (force density / ρ0) or empty.
+/// `warm` (or empty) is a pressure stiffness whose acceleration
+/// (`pressure::apply_pressure`) is applied in the same pass: the density
+/// solve's warm start, fused here to save a pass over the lists.
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_forces(
     chunks: &[Chunk],
@@ -73,18 +72,34 @@ pub fn integrate_forces(
     cohesion: &Cohesion,
     kernel: &CubicSpline,
     s: &ForceSettings,
+    warm: &[f32],
     dt: f32,
     v_out: &mut [Vec3],
 ) {
+    assert!(warm.is_empty() || warm.len() == v.len());
     let eps = 0.01 * s.h * s.h;
     let visc = 10.0 * s.viscosity;
     let mass = s.rest_density * s.volume;
     let tension = s.gamma > 0.0 && !normals.is_empty();
+    // List indices are below the chunks' end, which `split_mut` checks against v_out.
+    assert!(x.len() == v.len() && v.len() == v_out.len());
     let parts = split_mut(chunks, v_out);
+    // Viscosity (and the warm start) alone, the common case, has a vector loop.
+    let simple = !tension && s.xsph == 0.0;
+    let avx512 = simple && simd::avx512();
     chunks.par_iter().zip(parts).for_each(|(ch, out)| {
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: AVX-512F checked; list indices are particles of x, v and warm.
+            unsafe {
+                viscosity_chunk_avx512(ch, local, x, v, external, s, warm, eps, visc, dt, out)
+            };
+            return;
+        }
+        let _ = avx512;
         for i in ch.begin..ch.end {
             let (xi, vi) = (x[i], v[i]);
-            let (nb, g) = ch.of(i);
+            let p = ch.of(i);
             let mut a = s.gravity;
             if let Some(e) = external.get(i) {
                 a += *e;
@@ -92,13 +107,17 @@ pub fn integrate_forces(
             let mut av = Vec3::ZERO;
             let mut at = Vec3::ZERO;
             let mut ax = Vec3::ZERO;
-            for (&j, &gs) in nb.iter().zip(g) {
-                let j = j as usize;
+            let mut ap = Vec3::ZERO;
+            let ki = warm.get(i).copied().unwrap_or(0.0);
+            for k in 0..p.len() {
+                let (j, gij) = p.get(k);
                 let d = xi - x[j];
-                let gij = d * gs;
                 let r2 = d.length_squared();
                 let vij = vi - v[j];
                 av += gij * (vij.dot(d) / (r2 + eps));
+                if let Some(kj) = warm.get(j) {
+                    ap += gij * (ki + kj);
+                }
                 if s.xsph > 0.0 {
                     ax -= vij * kernel.w(r2.sqrt());
                 }
@@ -113,8 +132,51 @@ pub fn integrate_forces(
                 }
             }
             a += av * visc + at * s.gamma;
+            if !warm.is_empty() {
+                a -= ap + local[i].grad_b * (2.0 * ki);
+            }
             // XSPH: v_i += ε Σ_j V_j (v_j − v_i) W_ij.
             out[i - ch.begin] = vi + a * dt + ax * (s.xsph * s.volume);
         }
     });
+}
+
+/// The chunk loop of [`integrate_forces`] for viscosity without surface
+/// tension or XSPH, compiled for AVX-512 as a whole (same terms as the
+/// scalar loop).
+///
+/// # Safety
+/// AVX-512F; the chunk's list indices lie inside `x`, `v` (same length) and
+/// `warm` (unless empty).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn viscosity_chunk_avx512(
+    ch: &Chunk,
+    local: &[Local],
+    x: &[Vec3],
+    v: &[Vec3],
+    external: &[Vec3],
+    s: &ForceSettings,
+    warm: &[f32],
+    eps: f32,
+    visc: f32,
+    dt: f32,
+    out: &mut [Vec3],
+) {
+    for i in ch.begin..ch.end {
+        let (xi, vi) = (x[i], v[i]);
+        let mut a = s.gravity;
+        if let Some(e) = external.get(i) {
+            a += *e;
+        }
+        let ki = warm.get(i).copied().unwrap_or(0.0);
+        // SAFETY: forwarded from the caller.
+        let (av, ap) = unsafe { simd::viscosity_sum(ch.of(i), x, v, warm, xi, vi, ki, eps) };
+        a += av * visc;
+        if !warm.is_empty() {
+            a -= ap + local[i].grad_b * (2.0 * ki);
+        }
+        out[i - ch.begin] = vi + a * dt;
+    }
 }

@@ -9,7 +9,7 @@ use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
-    BoundarySet, CellIndex, Chunk, Grid, Local, build_lists, make_chunks, sort_by_cell,
+    BoundarySet, CellIndex, Chunk, Grid, Local, WarmStart, build_lists, make_chunks, sort_by_cell,
 };
 use super::pressure::{Dfsph, SolveSettings, apply_pressure, wcsph_stiffness};
 
@@ -81,7 +81,9 @@ pub struct StepStats {
     /// Kinetic energy, J.
     pub kinetic_energy: f64,
     /// Wall time of the phases, ms: neighbour search (sort, lists,
-    /// densities), divergence solve, non-pressure forces, pressure solve, integration.
+    /// densities, and the divergence solve's warm start fused into it),
+    /// divergence solve, non-pressure forces (with the density solve's warm
+    /// start), pressure solve, integration.
     pub phase_ms: [f64; 5],
 }
 
@@ -215,8 +217,10 @@ impl Solver {
         self.settings.rest_density * self.volume
     }
 
-    /// Sorts the state along the z-order curve and rebuilds the neighbour lists.
-    fn neighbours(&mut self) {
+    /// Sorts the state along the z-order curve and rebuilds the neighbour
+    /// lists; for DFSPH with the divergence solve, applies its warm start
+    /// (`warm_start` × last stiffness) over `dt` in the same pass.
+    fn neighbours(&mut self, dt: f32, warm_start: f32) {
         sort_by_cell(
             &self.grid,
             &self.x,
@@ -241,6 +245,14 @@ impl Solver {
             self.volume as f32,
             &mut self.chunks,
             &mut self.local,
+            (warm_start > 0.0).then(|| {
+                self.kv.iter_mut().for_each(|k| *k *= warm_start);
+                WarmStart {
+                    k: &self.kv,
+                    v: &mut self.v,
+                    dt,
+                }
+            }),
         );
     }
 
@@ -293,7 +305,23 @@ impl Solver {
             stats.phase_ms[slot] += (now - clock).as_secs_f64() * 1e3;
             clock = now;
         };
-        self.neighbours();
+        let solve = |tolerance| SolveSettings {
+            tolerance,
+            min_iterations: st.min_iterations,
+            max_iterations: st.max_iterations,
+            warm_start: 0.5,
+            warm_applied: false,
+        };
+        let divergence = st.scheme == Scheme::Dfsph && st.divergence_solve;
+        // The divergence solve's warm start rides along with the list build.
+        self.neighbours(
+            dt,
+            if divergence {
+                solve(0.0).warm_start
+            } else {
+                0.0
+            },
+        );
         lap(0, stats);
         let n = self.x.len();
         // Density error of the current positions.
@@ -314,21 +342,17 @@ impl Solver {
         stats.density_error = sum / n as f64;
         stats.density_error_max = max;
 
-        let solve = |tolerance| SolveSettings {
-            tolerance,
-            min_iterations: st.min_iterations,
-            max_iterations: st.max_iterations,
-            warm_start: 0.5,
-        };
-        if st.scheme == Scheme::Dfsph && st.divergence_solve {
+        if divergence {
             let s = self.dfsph.divergence(
                 &self.chunks,
                 &self.local,
-                &self.x,
                 &mut self.v,
                 &mut self.kv,
                 dt,
-                solve(st.divergence_tolerance),
+                SolveSettings {
+                    warm_applied: true,
+                    ..solve(st.divergence_tolerance)
+                },
             );
             stats.divergence_iterations += s.iterations;
         } else {
@@ -345,7 +369,7 @@ impl Solver {
         };
         if gamma > 0.0 {
             self.normals.resize(n, Vec3::ZERO);
-            normals(&self.chunks, &self.x, self.kernel.h(), &mut self.normals);
+            normals(&self.chunks, self.kernel.h(), &mut self.normals);
         } else {
             self.normals.clear();
         }
@@ -365,6 +389,12 @@ impl Solver {
             xsph: inputs.xsph as f32,
         };
         self.tmp3.resize(n, Vec3::ZERO);
+        // The density solve's warm start rides along with the forces.
+        let fused_warm = st.scheme == Scheme::Dfsph;
+        if fused_warm {
+            let w = solve(0.0).warm_start;
+            self.kd.iter_mut().for_each(|k| *k *= w);
+        }
         integrate_forces(
             &self.chunks,
             &self.local,
@@ -375,6 +405,7 @@ impl Solver {
             cohesion,
             &self.kernel,
             &fs,
+            if fused_warm { &self.kd } else { &[] },
             dt,
             &mut self.tmp3,
         );
@@ -387,25 +418,20 @@ impl Solver {
                 let s = self.dfsph.density(
                     &self.chunks,
                     &self.local,
-                    &self.x,
                     &mut self.v,
                     &mut self.kd,
                     dt,
-                    solve(st.density_tolerance),
+                    SolveSettings {
+                        warm_applied: true,
+                        ..solve(st.density_tolerance)
+                    },
                 );
                 stats.density_iterations += s.iterations;
                 stats.solver_error = s.error;
             }
             Scheme::Wcsph => {
                 wcsph_stiffness(&self.local, st.sound_speed as f32, &mut self.kd);
-                apply_pressure(
-                    &self.chunks,
-                    &self.local,
-                    &self.x,
-                    &self.kd,
-                    &mut self.v,
-                    dt,
-                );
+                apply_pressure(&self.chunks, &self.local, &self.kd, &mut self.v, dt);
             }
         }
 
@@ -442,24 +468,32 @@ impl Solver {
     ) {
         let n = self.x.len();
         let rho0 = self.settings.rest_density as f32;
-        pos.resize(n, Vec3::ZERO);
-        vel.resize(n, Vec3::ZERO);
-        dens.resize(n, 0.0);
-        press.resize(n, 0.0);
         let has_local = self.local.len() == n;
-        for i in 0..n {
-            let e = self.id[i] as usize;
-            pos[e] = self.x[i];
-            vel[e] = self.v[i];
-            let r = if has_local {
+        // Sorted slot of each external index, then parallel gathers (the
+        // serial scatter was a visible share of a step on two threads).
+        let mut slot = vec![0u32; n];
+        for (i, &e) in self.id.iter().enumerate() {
+            slot[e as usize] = i as u32;
+        }
+        let density = |i: usize| {
+            if has_local {
                 self.local[i].density
             } else {
                 1.0
-            };
-            dens[e] = r * rho0;
+            }
+        };
+        pos.clear();
+        pos.par_extend(slot.par_iter().map(|&i| self.x[i as usize]));
+        vel.clear();
+        vel.par_extend(slot.par_iter().map(|&i| self.v[i as usize]));
+        dens.clear();
+        dens.par_extend(slot.par_iter().map(|&i| density(i as usize) * rho0));
+        press.clear();
+        press.par_extend(slot.par_iter().map(|&i| {
+            let (i, r) = (i as usize, density(i as usize));
             // p = k ρ² / ρ0 with ρ = ρ0 r
-            press[e] = (self.kd[i] + self.kv[i]) * r * r * rho0;
-        }
+            (self.kd[i] + self.kv[i]) * r * r * rho0
+        }));
     }
 }
 

@@ -10,7 +10,8 @@
 //! 1e-4) and `magnetization/direct` (the O(N²) sum, `median_ms` per evaluation).
 //! `cpu_ms` is the process CPU time per evaluation (all threads): on a shared
 //! machine it is the figure to compare. For tuning, `FF_THETA`, `FF_LEAF` and
-//! `FF_SIDES` (e.g. `32,64`) override θ, the leaf size and the layer sizes.
+//! `FF_SIDES` (e.g. `32,64`) override θ, the leaf size and the layer sizes;
+//! `FF_NO_DIRECT` skips the direct sum (for profiling the fast one).
 
 use anyhow::Result;
 use ferroflow_nodes::lattice::Shape;
@@ -121,7 +122,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         let reference = direct_field_at(&pos, &moments, h, &sample);
         let approx: Vec<Vec3> = sample.iter().map(|&i| field[i]).collect();
         let err = rms_relative_error(&approx, &reference);
-        let (near, far) = sum.interaction_counts();
+        let counts = sum.interaction_counts();
         out.push(
             BenchRecord::new("magnetization/tree", n, fast_ms)
                 .with("rel_error", err)
@@ -133,12 +134,14 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
                 .with("solve_ms", solve_ms)
                 .with("iterations", rep.evaluations as u64)
                 .with("residual", rep.residual)
-                .with("direct_sources_per_block", near)
-                .with("multipoles_per_block", far),
+                .with("direct_sources_per_block", counts.direct_per_target)
+                .with("multipoles_per_block", counts.multipoles_per_target)
+                .with("m2l_per_group", counts.m2l_per_group)
+                .with("particles_per_group", counts.particles_per_group),
         );
         // The direct sum: a full evaluation (once at the largest size, it takes seconds).
         let big = n > 100_000;
-        if big && opts.quick {
+        if (big && opts.quick) || std::env::var_os("FF_NO_DIRECT").is_some() {
             continue;
         }
         let mut direct = DipoleSum::new(&pos, h, Method::Direct);

@@ -9,6 +9,7 @@
 //! Langevin) this is solved by conjugate gradients ([`solve`]), warm-started
 //! from the previous step, the dipole sum by Barnes–Hut or directly ([`tree`]).
 
+mod fmm;
 pub mod kernel;
 mod simd;
 pub mod solve;

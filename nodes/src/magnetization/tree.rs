@@ -21,6 +21,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use super::fmm::{self, Local, Multipole as Expansion, NQ};
 use super::kernel::{Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p2p};
 
 /// How the sum is evaluated.
@@ -47,12 +48,53 @@ struct Cell {
     radius: f32,
 }
 
-/// One block's interaction list, as ranges into the shared arrays.
+impl Cell {
+    fn len(&self) -> usize {
+        (self.hi - self.lo) as usize
+    }
+}
+
+/// Target particles `lo..hi` (at most [`BLOCK`], within one group) and their
+/// interaction lists, as ranges into the shared arrays.
 #[derive(Clone, Copy, Debug, Default)]
-struct ListRange {
+struct Block {
+    lo: u32,
+    hi: u32,
+    group: u32,
     near: (u32, u32),
     far: (u32, u32),
 }
+
+/// A target group: a tree cell whose particles share one local expansion of
+/// the field of the cells in its M2L list.
+#[derive(Clone, Copy, Debug)]
+struct Group {
+    cell: u32,
+    m2l: (u32, u32),
+}
+
+/// Interaction counts of the fast sum, for benchmarks (load-independent cost).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct InteractionCounts {
+    /// Sources summed directly per target (mean over blocks).
+    pub direct_per_target: f64,
+    /// Cell multipoles evaluated per target (M2P, mean over blocks).
+    pub multipoles_per_target: f64,
+    /// Cell–group expansions (M2L) per group (mean).
+    pub m2l_per_group: f64,
+    /// Mean particles per group.
+    pub particles_per_group: f64,
+}
+
+/// Most particles in a target group (sharing one local expansion).
+const GROUP_DEFAULT: usize = 512;
+fn tune(name: &str, d: f64) -> f64 { std::env::var(name).ok().and_then(|s| s.parse().ok()).unwrap_or(d) }
+/// Cells with fewer particles are never expanded about a group (their
+/// expansion would cost more than their M2P evaluations).
+const Q_MIN_DEFAULT: usize = 64;
+/// The M2L opening angle relative to θ: a cell is expanded about a group
+/// when r_group + r_cell < `THETA_L_PER_THETA` · θ · distance.
+const THETA_L_DEFAULT: f32 = 2.5;
 
 /// The dipole sum over a fixed set of positions.
 pub struct DipoleSum {
@@ -60,12 +102,26 @@ pub struct DipoleSum {
     h: f32,
     /// `order[k]` = original index of the k-th sorted particle.
     order: Vec<u32>,
+    /// `rank[i]` = sorted index of original particle i.
+    rank: Vec<u32>,
     src: Sources,
     cells: Vec<Cell>,
+    /// `levels[l]..levels[l + 1]`: the cells of depth l (breadth-first order).
+    levels: Vec<usize>,
+    /// The same for `qcells`.
+    qlevels: Vec<usize>,
     multipoles: Vec<Multipole>,
-    lists: Vec<ListRange>,
+    blocks: Vec<Block>,
     near: Vec<(u32, u32)>,
     far: Vec<u32>,
+    groups: Vec<Group>,
+    m2l: Vec<u32>,
+    /// Cells with an expansion (≥ [`Q_MIN`] particles), parents before children.
+    qcells: Vec<u32>,
+    /// `qslot[cell]`: index into `qcells`/`expansions`, or `u32::MAX`.
+    qslot: Vec<u32>,
+    expansions: Vec<Expansion>,
+    locals: Vec<Option<Local>>,
     scratch: Vec<Vec3>,
 }
 
@@ -104,6 +160,10 @@ impl DipoleSum {
             order.par_sort_unstable_by_key(|&i| (codes[i as usize], i));
         }
         let sorted_codes: Vec<u64> = order.iter().map(|&i| codes[i as usize]).collect();
+        let mut rank = vec![0u32; n];
+        for (k, &i) in order.iter().enumerate() {
+            rank[i as usize] = k as u32;
+        }
         let mut src = Sources::default();
         for &i in &order {
             let p = positions[i as usize];
@@ -118,19 +178,39 @@ impl DipoleSum {
             method,
             h,
             order,
+            rank,
             src,
             cells: Vec::new(),
+            levels: Vec::new(),
+            qlevels: Vec::new(),
             multipoles: Vec::new(),
-            lists: Vec::new(),
+            blocks: Vec::new(),
             near: Vec::new(),
             far: Vec::new(),
+            groups: Vec::new(),
+            m2l: Vec::new(),
+            qcells: Vec::new(),
+            qslot: Vec::new(),
+            expansions: Vec::new(),
+            locals: Vec::new(),
             scratch: vec![Vec3::ZERO; n],
         };
-        if let Method::Tree { theta, leaf_size } = method
-            && n > 0
-        {
-            s.build_tree(&sorted_codes, leaf_size.max(1));
-            s.build_lists(theta);
+        match method {
+            Method::Tree { theta, leaf_size } if n > 0 => {
+                s.build_tree(&sorted_codes, leaf_size.max(1));
+                let candidates = s.build_groups(theta * tune("FF_TL", THETA_L_DEFAULT as f64) as f32);
+                s.build_lists(theta, &candidates);
+            }
+            _ => {
+                s.blocks = (0..n.div_ceil(BLOCK))
+                    .map(|b| Block {
+                        lo: (b * BLOCK) as u32,
+                        hi: ((b + 1) * BLOCK).min(n) as u32,
+                        group: u32::MAX,
+                        ..Default::default()
+                    })
+                    .collect();
+            }
         }
         s
     }
@@ -174,6 +254,21 @@ impl DipoleSum {
             i += 1;
         }
         self.multipoles = vec![Multipole::default(); self.cells.len()];
+        self.qslot = vec![u32::MAX; self.cells.len()];
+        let q_min = tune("FF_QMIN", Q_MIN_DEFAULT as f64) as usize;
+        for (i, c) in self.cells.iter().enumerate() {
+            if i == 0 || level_of[i] != level_of[i - 1] {
+                self.levels.push(i);
+                self.qlevels.push(self.qcells.len());
+            }
+            if c.len() >= q_min {
+                self.qslot[i] = self.qcells.len() as u32;
+                self.qcells.push(i as u32);
+            }
+        }
+        self.levels.push(self.cells.len());
+        self.qlevels.push(self.qcells.len());
+        self.expansions = vec![[0.0; NQ]; self.qcells.len()];
     }
 
     fn make_cell(&self, lo: usize, hi: usize) -> Cell {
@@ -197,16 +292,87 @@ impl DipoleSum {
         }
     }
 
-    fn build_lists(&mut self, theta: f32) {
-        let n = self.len();
-        let blocks = n.div_ceil(BLOCK);
+    /// Cuts the tree into target groups (cells of at most [`GROUP`]
+    /// particles, in Morton order), tiles each with blocks, and finds each
+    /// group's M2L list: cells with an expansion that are well separated from
+    /// the whole group (r_A + r_B < θ_L d, and beyond the smoothing radius).
+    /// Returns, per group, the cells left for its blocks to sum.
+    fn build_groups(&mut self, theta_l: f32) -> Vec<Vec<u32>> {
+        let cells = &self.cells;
+        let mut stack = vec![0u32];
+        while let Some(ci) = stack.pop() {
+            let c = &cells[ci as usize];
+            if c.len() <= tune("FF_GROUP", GROUP_DEFAULT as f64) as usize || c.n_children == 0 {
+                let g = self.groups.len() as u32;
+                self.groups.push(Group {
+                    cell: ci,
+                    m2l: (0, 0),
+                });
+                for lo in (c.lo..c.hi).step_by(BLOCK) {
+                    self.blocks.push(Block {
+                        lo,
+                        hi: (lo + BLOCK as u32).min(c.hi),
+                        group: g,
+                        ..Default::default()
+                    });
+                }
+            } else {
+                for k in (0..c.n_children).rev() {
+                    stack.push(c.first_child + k);
+                }
+            }
+        }
+        let h = self.h;
+        let qslot = &self.qslot;
+        let per_group: Vec<(Vec<u32>, Vec<u32>)> = self
+            .groups
+            .par_iter()
+            .map(|g| {
+                let a = &cells[g.cell as usize];
+                let mut m2l = Vec::new();
+                let mut rest = Vec::new();
+                let mut stack = vec![0u32];
+                while let Some(ci) = stack.pop() {
+                    let b = &cells[ci as usize];
+                    let d = (a.center - b.center).length();
+                    let has_q = qslot[ci as usize] != u32::MAX;
+                    if has_q && a.radius + b.radius < theta_l * d && d - a.radius - b.radius > h {
+                        m2l.push(ci);
+                    } else if has_q && b.n_children != 0 {
+                        for k in (0..b.n_children).rev() {
+                            stack.push(b.first_child + k);
+                        }
+                    } else {
+                        rest.push(ci);
+                    }
+                }
+                (m2l, rest)
+            })
+            .collect();
+        let mut candidates = Vec::with_capacity(per_group.len());
+        for (g, (m2l, rest)) in self.groups.iter_mut().zip(per_group) {
+            let m0 = self.m2l.len() as u32;
+            self.m2l.extend_from_slice(&m2l);
+            g.m2l = (m0, self.m2l.len() as u32);
+            candidates.push(rest);
+        }
+        self.locals = vec![None; self.groups.len()];
+        candidates
+    }
+
+    /// Each block's Barnes–Hut lists over the cells its group left to it:
+    /// cells far enough from the block's box (size < θ · distance, and wholly
+    /// outside the smoothing radius) are used as multipoles, the rest are
+    /// opened down to leaves, which are summed directly.
+    fn build_lists(&mut self, theta: f32, candidates: &[Vec<u32>]) {
         let h = self.h;
         let cells = &self.cells;
         let src = &self.src;
-        let per_block: Vec<(Vec<(u32, u32)>, Vec<u32>)> = (0..blocks)
-            .into_par_iter()
-            .map(|b| {
-                let (lo, hi) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
+        let per_block: Vec<(Vec<(u32, u32)>, Vec<u32>)> = self
+            .blocks
+            .par_iter()
+            .map(|blk| {
+                let (lo, hi) = (blk.lo as usize, blk.hi as usize);
                 let mut bmin = Vec3::splat(f32::INFINITY);
                 let mut bmax = Vec3::splat(f32::NEG_INFINITY);
                 for k in lo..hi {
@@ -216,7 +382,11 @@ impl DipoleSum {
                 }
                 let mut near: Vec<(u32, u32)> = Vec::new();
                 let mut far = Vec::new();
-                let mut stack = vec![0u32];
+                let mut stack: Vec<u32> = candidates[blk.group as usize]
+                    .iter()
+                    .rev()
+                    .copied()
+                    .collect();
                 while let Some(ci) = stack.pop() {
                     let c = &cells[ci as usize];
                     // Distance from the cell centre to the block's box.
@@ -240,40 +410,35 @@ impl DipoleSum {
                 (near, far)
             })
             .collect();
-        self.lists.clear();
         self.near.clear();
         self.far.clear();
-        for (near, far) in per_block {
+        for (blk, (near, far)) in self.blocks.iter_mut().zip(per_block) {
             let n0 = self.near.len() as u32;
             let f0 = self.far.len() as u32;
             self.near.extend_from_slice(&near);
             self.far.extend_from_slice(&far);
-            self.lists.push(ListRange {
-                near: (n0, self.near.len() as u32),
-                far: (f0, self.far.len() as u32),
-            });
+            blk.near = (n0, self.near.len() as u32);
+            blk.far = (f0, self.far.len() as u32);
         }
     }
 
-    /// Mean number of directly summed sources and of multipoles per target.
-    pub fn interaction_counts(&self) -> (f64, f64) {
-        if self.lists.is_empty() {
-            return (self.len() as f64, 0.0);
+    /// Mean interaction counts of the fast sum (direct sum: all sources direct).
+    pub fn interaction_counts(&self) -> InteractionCounts {
+        if self.groups.is_empty() {
+            return InteractionCounts {
+                direct_per_target: self.len() as f64,
+                ..Default::default()
+            };
         }
-        let near: u64 = self
-            .lists
-            .iter()
-            .map(|l| {
-                self.near[l.near.0 as usize..l.near.1 as usize]
-                    .iter()
-                    .map(|(a, b)| (b - a) as u64)
-                    .sum::<u64>()
-            })
-            .sum();
-        (
-            near as f64 / self.lists.len() as f64,
-            self.far.len() as f64 / self.lists.len() as f64,
-        )
+        let near: u64 = self.near.iter().map(|(a, b)| (b - a) as u64).sum();
+        let nb = self.blocks.len() as f64;
+        let ng = self.groups.len() as f64;
+        InteractionCounts {
+            direct_per_target: near as f64 / nb,
+            multipoles_per_target: self.far.len() as f64 / nb,
+            m2l_per_group: self.m2l.len() as f64 / ng,
+            particles_per_group: self.len() as f64 / ng,
+        }
     }
 
     fn upward_pass(&mut self) {
@@ -310,34 +475,111 @@ impl DipoleSum {
                     s,
                 };
             });
-        for i in (0..cells.len()).rev() {
-            let c = cells[i];
-            if c.n_children == 0 {
+        // Parents level by level from the bottom, each level in parallel.
+        for l in (0..self.levels.len() - 2).rev() {
+            let (lo, mid) = (self.levels[l], self.levels[l + 1]);
+            let (parents, children) = self.multipoles.split_at_mut(mid);
+            parents[lo..]
+                .par_iter_mut()
+                .zip(cells[lo..mid].par_iter())
+                .for_each(|(m, c)| {
+                    if c.n_children == 0 {
+                        return;
+                    }
+                    let mut d = [0.0f32; 3];
+                    let mut s = [0.0f32; 6];
+                    for k in c.first_child..c.first_child + c.n_children {
+                        let ch = children[k as usize - mid];
+                        // Shift: x − c = (x − c_child) + (c_child − c).
+                        let o = Vec3::from_array(ch.c) - c.center;
+                        let [mx, my, mz] = ch.d;
+                        d[0] += mx;
+                        d[1] += my;
+                        d[2] += mz;
+                        s[0] += ch.s[0] + mx * o.x;
+                        s[1] += ch.s[1] + my * o.y;
+                        s[2] += ch.s[2] + mz * o.z;
+                        s[3] += ch.s[3] + 0.5 * (mx * o.y + my * o.x);
+                        s[4] += ch.s[4] + 0.5 * (mx * o.z + mz * o.x);
+                        s[5] += ch.s[5] + 0.5 * (my * o.z + mz * o.y);
+                    }
+                    *m = Multipole {
+                        c: c.center.to_array(),
+                        d,
+                        s,
+                    };
+                });
+        }
+    }
+
+    /// The order-P expansions of the cells with at least [`Q_MIN_DEFAULT`]
+    /// particles: each from the particles of its children without one (P2M),
+    /// plus its children's shifted (M2M), level by level from the bottom,
+    /// each level in parallel.
+    fn expansion_pass(&mut self) {
+        let src = &self.src;
+        let cells = &self.cells;
+        let qslot = &self.qslot;
+        let p2m_range = |q: &mut Expansion, c: &Cell, lo: u32, hi: u32| {
+            let r = lo as usize..hi as usize;
+            fmm::p2m(
+                q,
+                c.center.to_array(),
+                &src.x[r.clone()],
+                &src.y[r.clone()],
+                &src.z[r.clone()],
+                &src.mx[r.clone()],
+                &src.my[r.clone()],
+                &src.mz[r],
+            );
+        };
+        for l in (0..self.qlevels.len() - 1).rev() {
+            let (lo, mid) = (self.qlevels[l], self.qlevels[l + 1]);
+            if lo == mid {
                 continue;
             }
-            let mut d = [0.0f32; 3];
-            let mut s = [0.0f32; 6];
-            for k in c.first_child..c.first_child + c.n_children {
-                let ch = self.multipoles[k as usize];
-                // Shift: x − c = (x − c_child) + (c_child − c).
-                let o = Vec3::from_array(ch.c) - c.center;
-                let [mx, my, mz] = ch.d;
-                d[0] += mx;
-                d[1] += my;
-                d[2] += mz;
-                s[0] += ch.s[0] + mx * o.x;
-                s[1] += ch.s[1] + my * o.y;
-                s[2] += ch.s[2] + mz * o.z;
-                s[3] += ch.s[3] + 0.5 * (mx * o.y + my * o.x);
-                s[4] += ch.s[4] + 0.5 * (mx * o.z + mz * o.x);
-                s[5] += ch.s[5] + 0.5 * (my * o.z + mz * o.y);
-            }
-            self.multipoles[i] = Multipole {
-                c: c.center.to_array(),
-                d,
-                s,
-            };
+            let (parents, children) = self.expansions.split_at_mut(mid);
+            parents[lo..]
+                .par_iter_mut()
+                .zip(self.qcells[lo..mid].par_iter())
+                .for_each(|(q, &ci)| {
+                    *q = [0.0; NQ];
+                    let c = &cells[ci as usize];
+                    if c.n_children == 0 {
+                        p2m_range(q, c, c.lo, c.hi);
+                    }
+                    for k in c.first_child..c.first_child + c.n_children {
+                        let ch = &cells[k as usize];
+                        match qslot[k as usize] {
+                            u32::MAX => p2m_range(q, c, ch.lo, ch.hi),
+                            slot => fmm::m2m(
+                                q,
+                                c.center.to_array(),
+                                &children[slot as usize - mid],
+                                ch.center.to_array(),
+                            ),
+                        }
+                    }
+                });
         }
+    }
+
+    /// Each group's local expansion of its M2L list (in parallel over groups).
+    fn local_pass(&mut self) {
+        let cells = &self.cells;
+        let (m2l, qslot, exps) = (&self.m2l, &self.qslot, &self.expansions);
+        self.locals
+            .par_iter_mut()
+            .zip(self.groups.par_iter())
+            .for_each(|(loc, g)| {
+                let list = &m2l[g.m2l.0 as usize..g.m2l.1 as usize];
+                *loc = (!list.is_empty()).then(|| {
+                    fmm::local(cells[g.cell as usize].center.to_array(), list.len(), |k| {
+                        let c = list[k] as usize;
+                        (cells[c].center.to_array(), &exps[qslot[c] as usize])
+                    })
+                });
+            });
     }
 
     /// `out[i]` = Σ_j T(x_i − x_j) m_j: the field (A/m) at each particle of
@@ -350,48 +592,67 @@ impl DipoleSum {
         if n == 0 {
             return;
         }
-        for (k, &i) in self.order.iter().enumerate() {
-            let m = moments[i as usize];
-            self.src.mx[k] = m.x;
-            self.src.my[k] = m.y;
-            self.src.mz[k] = m.z;
+        {
+            let order = &self.order;
+            let s = &mut self.src;
+            s.mx.par_iter_mut()
+                .zip(s.my.par_iter_mut().zip(s.mz.par_iter_mut()))
+                .enumerate()
+                .for_each(|(k, (x, (y, z)))| {
+                    let m = moments[order[k] as usize];
+                    (*x, *y, *z) = (m.x, m.y, m.z);
+                });
         }
         let tree = matches!(self.method, Method::Tree { .. });
         if tree {
             self.upward_pass();
+            self.expansion_pass();
+            self.local_pass();
         }
         let mut sorted = std::mem::take(&mut self.scratch);
+        // One output slice per block (blocks tile the sorted particles in order).
+        let mut chunks: Vec<&mut [Vec3]> = Vec::with_capacity(self.blocks.len());
+        let mut rest = &mut sorted[..];
+        for b in &self.blocks {
+            let (head, tail) = rest.split_at_mut((b.hi - b.lo) as usize);
+            chunks.push(head);
+            rest = tail;
+        }
         let this = &*self;
-        sorted.par_chunks_mut(BLOCK).enumerate().for_each_init(
-            Vec::new,
-            |cells: &mut Vec<Multipole>, (b, chunk)| {
-                let lo = b * BLOCK;
-                let hi = lo + chunk.len();
+        chunks
+            .into_par_iter()
+            .zip(this.blocks.par_iter())
+            .for_each_init(Vec::new, |cells: &mut Vec<Multipole>, (chunk, blk)| {
+                let (lo, hi) = (blk.lo as usize, blk.hi as usize);
                 let s = &this.src;
                 let t = TargetBlock::load(&s.x[lo..hi], &s.y[lo..hi], &s.z[lo..hi]);
                 let mut acc = Acc::default();
                 if tree {
-                    let l = this.lists[b];
-                    for &(a, e) in &this.near[l.near.0 as usize..l.near.1 as usize] {
+                    for &(a, e) in &this.near[blk.near.0 as usize..blk.near.1 as usize] {
                         p2p(&t, &mut acc, s, a as usize, e as usize, this.h);
                     }
-                    let far = &this.far[l.far.0 as usize..l.far.1 as usize];
+                    let far = &this.far[blk.far.0 as usize..blk.far.1 as usize];
                     // Gather the block's multipoles contiguously for the inner loop
                     // (into a buffer each worker reuses).
                     cells.clear();
                     cells.extend(far.iter().map(|&c| this.multipoles[c as usize]));
                     m2p(&t, &mut acc, cells);
+                    let g = this.groups[blk.group as usize];
+                    if let Some(loc) = &this.locals[blk.group as usize] {
+                        let z = this.cells[g.cell as usize].center.to_array();
+                        fmm::l2p(loc, z, &t.x, &t.y, &t.z, [&mut acc.x, &mut acc.y, &mut acc.z]);
+                    }
                 } else {
                     p2p(&t, &mut acc, s, 0, n, this.h);
                 }
                 for (j, o) in chunk.iter_mut().enumerate() {
                     *o = Vec3::new(acc.x[j], acc.y[j], acc.z[j]) * INV_4PI;
                 }
-            },
-        );
-        for (k, &i) in self.order.iter().enumerate() {
-            out[i as usize] = sorted[k];
-        }
+            });
+        let rank = &self.rank;
+        out.par_iter_mut()
+            .zip(rank.par_iter())
+            .for_each(|(o, &k)| *o = sorted[k as usize]);
         self.scratch = sorted;
     }
 }

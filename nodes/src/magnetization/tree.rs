@@ -4,15 +4,23 @@
 //! move during a solve) and then evaluates the field of any set of moments
 //! many times. Two methods:
 //!
-//! - `Tree`: Barnes–Hut on an octree over the Morton-sorted particles, with
-//!   dipole + quadrupole moments per cell (Eq. 5's sum is the gradient of a
-//!   Laplace potential of dipole sources). Targets are taken in Morton-order
-//!   blocks of [`BLOCK`]; each block gets one interaction list, built once per
-//!   step: cells far enough away (size < θ · distance to the block's box, and
-//!   wholly outside the smoothing radius) are used as multipoles, the rest are
-//!   opened down to leaves, which are summed directly. θ is the accuracy
-//!   parameter; the relative RMS error is about 0.1 θ³ (measured on layers of
-//!   10⁴–10⁵ particles: θ = 0.2 gives 0.6–1.1e-3, θ = 0.5 about 1.5e-2).
+//! - `Tree`: an octree over the Morton-sorted particles with two kinds of far
+//!   field (Eq. 5's sum is the gradient of a Laplace potential of dipole
+//!   sources). Far away, FMM style ([`super::fmm`]): the tree is cut into
+//!   target groups of at most [`GROUP`] particles; every target cell (group
+//!   or ancestor) gets a local Taylor expansion, its parent's shifted (L2L)
+//!   plus the order-6 expansions (M2L) of the source cells well separated
+//!   from it (r_target + r_cell < θ_L d, θ_L = min(2.5 θ, 0.6)), found by a
+//!   dual traversal, top-down. What a group leaves is summed per block of
+//!   [`BLOCK`] targets, Barnes–Hut: cells far enough from the block's box
+//!   (size < θ · distance, and wholly outside the smoothing radius) as
+//!   dipole-and-quadrupole multipoles (M2P), the rest opened down to leaves, summed
+//!   directly. The work per particle no longer grows with N (the M2L lists
+//!   and the Barnes–Hut zone left to a block are bounded), where a per-block
+//!   Barnes–Hut list grows like log N. θ is the accuracy parameter: the
+//!   relative RMS error is about 0.1 θ³ (measured on layers of 10⁴–1.6·10⁵
+//!   particles: θ = 0.18, the default, gives 3–6e-4; θ = 0.3 and 0.5: see
+//!   BENCHMARKS.md). Lists are built once per step.
 //! - `Direct`: the O(N²) sum, the reference.
 //!
 //! Evaluation is parallel over target blocks (rayon) and each block's sums run
@@ -21,7 +29,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::fmm::{self, Local, Multipole as Expansion, NQ};
+use super::fmm::{self, Local, Multipole as Expansion, NQ, Potential};
 use super::kernel::{Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p2p};
 
 /// How the sum is evaluated.
@@ -65,12 +73,22 @@ struct Block {
     far: (u32, u32),
 }
 
-/// A target group: a tree cell whose particles share one local expansion of
-/// the field of the cells in its M2L list.
+/// A target cell: a group (whose particles share one local expansion) or an
+/// ancestor of groups. Its local expansion is its parent's, shifted (L2L),
+/// plus the expansions of the cells in its M2L list.
+#[derive(Clone, Copy, Debug)]
+struct Target {
+    cell: u32,
+    /// Index in `targets`, `u32::MAX` for the root.
+    parent: u32,
+    m2l: (u32, u32),
+}
+
+/// A target group: its target cell and local field coefficients.
 #[derive(Clone, Copy, Debug)]
 struct Group {
     cell: u32,
-    m2l: (u32, u32),
+    target: u32,
 }
 
 /// Interaction counts of the fast sum, for benchmarks (load-independent cost).
@@ -84,17 +102,25 @@ pub struct InteractionCounts {
     pub m2l_per_group: f64,
     /// Mean particles per group.
     pub particles_per_group: f64,
+    /// Target cells (groups and their ancestors).
+    pub targets: usize,
 }
 
-/// Most particles in a target group (sharing one local expansion).
-const GROUP_DEFAULT: usize = 512;
-fn tune(name: &str, d: f64) -> f64 { std::env::var(name).ok().and_then(|s| s.parse().ok()).unwrap_or(d) }
-/// Cells with fewer particles are never expanded about a group (their
-/// expansion would cost more than their M2P evaluations).
-const Q_MIN_DEFAULT: usize = 64;
-/// The M2L opening angle relative to θ: a cell is expanded about a group
-/// when r_group + r_cell < `THETA_L_PER_THETA` · θ · distance.
-const THETA_L_DEFAULT: f32 = 2.5;
+/// Most particles in a target group (sharing one local expansion). Smaller
+/// groups leave fewer cells to their blocks (M2P) but need more M2L; 64 is
+/// the cheapest on the benchmark layers.
+const GROUP: usize = 64;
+/// Cells with fewer particles get no expansion and are never expanded about a
+/// target (their few M2P evaluations are cheaper than an M2L).
+const Q_MIN: usize = 32;
+/// The M2L opening angle relative to θ: a cell is expanded about a target
+/// when r_target + r_cell < θ_L · distance, θ_L = min(2.5 θ, [`THETA_L_MAX`]).
+const THETA_L_PER_THETA: f32 = 2.5;
+/// Largest M2L opening angle (beyond it the order-6 expansions lose accuracy quickly).
+const THETA_L_MAX: f32 = 0.6;
+
+/// A block's direct ranges and multipole cells, while building.
+type BlockLists = (Vec<(u32, u32)>, Vec<u32>);
 
 /// The dipole sum over a fixed set of positions.
 pub struct DipoleSum {
@@ -115,6 +141,10 @@ pub struct DipoleSum {
     near: Vec<(u32, u32)>,
     far: Vec<u32>,
     groups: Vec<Group>,
+    /// Target cells, parents before children; `tlevels` bounds each depth.
+    targets: Vec<Target>,
+    tlevels: Vec<usize>,
+    potentials: Vec<Option<Potential>>,
     m2l: Vec<u32>,
     /// Cells with an expansion (≥ [`Q_MIN`] particles), parents before children.
     qcells: Vec<u32>,
@@ -188,6 +218,9 @@ impl DipoleSum {
             near: Vec::new(),
             far: Vec::new(),
             groups: Vec::new(),
+            targets: Vec::new(),
+            tlevels: Vec::new(),
+            potentials: Vec::new(),
             m2l: Vec::new(),
             qcells: Vec::new(),
             qslot: Vec::new(),
@@ -198,7 +231,7 @@ impl DipoleSum {
         match method {
             Method::Tree { theta, leaf_size } if n > 0 => {
                 s.build_tree(&sorted_codes, leaf_size.max(1));
-                let candidates = s.build_groups(theta * tune("FF_TL", THETA_L_DEFAULT as f64) as f32);
+                let candidates = s.build_groups((theta * THETA_L_PER_THETA).min(THETA_L_MAX));
                 s.build_lists(theta, &candidates);
             }
             _ => {
@@ -255,7 +288,7 @@ impl DipoleSum {
         }
         self.multipoles = vec![Multipole::default(); self.cells.len()];
         self.qslot = vec![u32::MAX; self.cells.len()];
-        let q_min = tune("FF_QMIN", Q_MIN_DEFAULT as f64) as usize;
+        let q_min = Q_MIN;
         for (i, c) in self.cells.iter().enumerate() {
             if i == 0 || level_of[i] != level_of[i - 1] {
                 self.levels.push(i);
@@ -293,69 +326,127 @@ impl DipoleSum {
     }
 
     /// Cuts the tree into target groups (cells of at most [`GROUP`]
-    /// particles, in Morton order), tiles each with blocks, and finds each
-    /// group's M2L list: cells with an expansion that are well separated from
-    /// the whole group (r_A + r_B < θ_L d, and beyond the smoothing radius).
-    /// Returns, per group, the cells left for its blocks to sum.
+    /// particles, in Morton order) and tiles each with blocks; finds the M2L
+    /// list of each target cell (group or ancestor of groups), top-down: a
+    /// source cell with an expansion that is well separated from the target
+    /// (r_A + r_B < θ_L d, and beyond the smoothing radius) is expanded about
+    /// it; one that is not is opened if it is larger than the target, else
+    /// left to the target's children. At a group everything not expanded is
+    /// opened down to cells without an expansion, which are left to the
+    /// group's blocks. Returns those cells, per group.
     fn build_groups(&mut self, theta_l: f32) -> Vec<Vec<u32>> {
+        let g_max = GROUP;
         let cells = &self.cells;
-        let mut stack = vec![0u32];
-        while let Some(ci) = stack.pop() {
-            let c = &cells[ci as usize];
-            if c.len() <= tune("FF_GROUP", GROUP_DEFAULT as f64) as usize || c.n_children == 0 {
-                let g = self.groups.len() as u32;
-                self.groups.push(Group {
-                    cell: ci,
-                    m2l: (0, 0),
-                });
-                for lo in (c.lo..c.hi).step_by(BLOCK) {
-                    self.blocks.push(Block {
-                        lo,
-                        hi: (lo + BLOCK as u32).min(c.hi),
-                        group: g,
-                        ..Default::default()
-                    });
-                }
-            } else {
-                for k in (0..c.n_children).rev() {
-                    stack.push(c.first_child + k);
+        let is_group = |c: &Cell| c.len() <= g_max || c.n_children == 0;
+        self.targets.push(Target {
+            cell: 0,
+            parent: u32::MAX,
+            m2l: (0, 0),
+        });
+        self.tlevels.push(0);
+        let mut i = 0;
+        while i < self.targets.len() {
+            let level_end = self.targets.len();
+            for t in i..level_end {
+                let c = &cells[self.targets[t].cell as usize];
+                if !is_group(c) {
+                    for k in c.first_child..c.first_child + c.n_children {
+                        self.targets.push(Target {
+                            cell: k,
+                            parent: t as u32,
+                            m2l: (0, 0),
+                        });
+                    }
                 }
             }
+            self.tlevels.push(level_end);
+            i = level_end;
         }
         let h = self.h;
         let qslot = &self.qslot;
-        let per_group: Vec<(Vec<u32>, Vec<u32>)> = self
-            .groups
-            .par_iter()
-            .map(|g| {
-                let a = &cells[g.cell as usize];
-                let mut m2l = Vec::new();
-                let mut rest = Vec::new();
-                let mut stack = vec![0u32];
-                while let Some(ci) = stack.pop() {
-                    let b = &cells[ci as usize];
-                    let d = (a.center - b.center).length();
-                    let has_q = qslot[ci as usize] != u32::MAX;
-                    if has_q && a.radius + b.radius < theta_l * d && d - a.radius - b.radius > h {
-                        m2l.push(ci);
-                    } else if has_q && b.n_children != 0 {
-                        for k in (0..b.n_children).rev() {
-                            stack.push(b.first_child + k);
-                        }
+        // Cells left to each target by the traversal (its children start there).
+        let mut rest: Vec<Vec<u32>> = vec![Vec::new(); self.targets.len()];
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); self.targets.len()];
+        for l in 0..self.tlevels.len() - 1 {
+            let (lo, hi) = (self.tlevels[l], self.tlevels[l + 1]);
+            let (done, now) = rest.split_at_mut(lo);
+            let targets = &self.targets;
+            let out: Vec<(Vec<u32>, Vec<u32>)> = (lo..hi)
+                .into_par_iter()
+                .map(|t| {
+                    let tg = targets[t];
+                    let a = &cells[tg.cell as usize];
+                    let group = is_group(a);
+                    let mut m2l = Vec::new();
+                    let mut left = Vec::new();
+                    let mut stack: Vec<u32> = if tg.parent == u32::MAX {
+                        vec![0]
                     } else {
-                        rest.push(ci);
+                        done[tg.parent as usize].iter().rev().copied().collect()
+                    };
+                    while let Some(ci) = stack.pop() {
+                        let b = &cells[ci as usize];
+                        let d = (a.center - b.center).length();
+                        let has_q = qslot[ci as usize] != u32::MAX;
+                        if has_q && a.radius + b.radius < theta_l * d && d - a.radius - b.radius > h
+                        {
+                            m2l.push(ci);
+                        } else if has_q && b.n_children != 0 && (group || b.radius > a.radius) {
+                            for k in (0..b.n_children).rev() {
+                                stack.push(b.first_child + k);
+                            }
+                        } else {
+                            left.push(ci);
+                        }
+                    }
+                    (m2l, left)
+                })
+                .collect();
+            for (k, (m2l, left)) in out.into_iter().enumerate() {
+                lists[lo + k] = m2l;
+                now[k] = left;
+            }
+            // A level's lists are needed only by the next one, except at groups.
+            if l > 0 {
+                for t in self.tlevels[l - 1]..lo {
+                    if !is_group(&cells[self.targets[t].cell as usize]) {
+                        rest[t] = Vec::new();
                     }
                 }
-                (m2l, rest)
+            }
+        }
+        for (t, list) in self.targets.iter_mut().zip(&lists) {
+            let m0 = self.m2l.len() as u32;
+            self.m2l.extend_from_slice(list);
+            t.m2l = (m0, self.m2l.len() as u32);
+        }
+        // Groups in Morton order, so that their blocks tile the sorted particles.
+        let mut groups: Vec<Group> = self
+            .targets
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| is_group(&cells[t.cell as usize]))
+            .map(|(k, t)| Group {
+                cell: t.cell,
+                target: k as u32,
             })
             .collect();
-        let mut candidates = Vec::with_capacity(per_group.len());
-        for (g, (m2l, rest)) in self.groups.iter_mut().zip(per_group) {
-            let m0 = self.m2l.len() as u32;
-            self.m2l.extend_from_slice(&m2l);
-            g.m2l = (m0, self.m2l.len() as u32);
-            candidates.push(rest);
+        groups.sort_unstable_by_key(|g| cells[g.cell as usize].lo);
+        let mut candidates = Vec::with_capacity(groups.len());
+        for (gi, g) in groups.iter().enumerate() {
+            let c = &cells[g.cell as usize];
+            for lo in (c.lo..c.hi).step_by(BLOCK) {
+                self.blocks.push(Block {
+                    lo,
+                    hi: (lo + BLOCK as u32).min(c.hi),
+                    group: gi as u32,
+                    ..Default::default()
+                });
+            }
+            candidates.push(std::mem::take(&mut rest[g.target as usize]));
         }
+        self.groups = groups;
+        self.potentials = vec![None; self.targets.len()];
         self.locals = vec![None; self.groups.len()];
         candidates
     }
@@ -368,7 +459,7 @@ impl DipoleSum {
         let h = self.h;
         let cells = &self.cells;
         let src = &self.src;
-        let per_block: Vec<(Vec<(u32, u32)>, Vec<u32>)> = self
+        let per_block: Vec<BlockLists> = self
             .blocks
             .par_iter()
             .map(|blk| {
@@ -437,6 +528,7 @@ impl DipoleSum {
             direct_per_target: near as f64 / nb,
             multipoles_per_target: self.far.len() as f64 / nb,
             m2l_per_group: self.m2l.len() as f64 / ng,
+            targets: self.targets.len(),
             particles_per_group: self.len() as f64 / ng,
         }
     }
@@ -512,7 +604,7 @@ impl DipoleSum {
         }
     }
 
-    /// The order-P expansions of the cells with at least [`Q_MIN_DEFAULT`]
+    /// The order-P expansions of the cells with at least [`Q_MIN`]
     /// particles: each from the particles of its children without one (P2M),
     /// plus its children's shifted (M2M), level by level from the bottom,
     /// each level in parallel.
@@ -520,19 +612,6 @@ impl DipoleSum {
         let src = &self.src;
         let cells = &self.cells;
         let qslot = &self.qslot;
-        let p2m_range = |q: &mut Expansion, c: &Cell, lo: u32, hi: u32| {
-            let r = lo as usize..hi as usize;
-            fmm::p2m(
-                q,
-                c.center.to_array(),
-                &src.x[r.clone()],
-                &src.y[r.clone()],
-                &src.z[r.clone()],
-                &src.mx[r.clone()],
-                &src.my[r.clone()],
-                &src.mz[r],
-            );
-        };
         for l in (0..self.qlevels.len() - 1).rev() {
             let (lo, mid) = (self.qlevels[l], self.qlevels[l + 1]);
             if lo == mid {
@@ -545,13 +624,14 @@ impl DipoleSum {
                 .for_each(|(q, &ci)| {
                     *q = [0.0; NQ];
                     let c = &cells[ci as usize];
+                    let mut ranges: Vec<(u32, u32)> = Vec::new();
                     if c.n_children == 0 {
-                        p2m_range(q, c, c.lo, c.hi);
+                        ranges.push((c.lo, c.hi));
                     }
                     for k in c.first_child..c.first_child + c.n_children {
                         let ch = &cells[k as usize];
                         match qslot[k as usize] {
-                            u32::MAX => p2m_range(q, c, ch.lo, ch.hi),
+                            u32::MAX => ranges.push((ch.lo, ch.hi)),
                             slot => fmm::m2m(
                                 q,
                                 c.center.to_array(),
@@ -560,25 +640,54 @@ impl DipoleSum {
                             ),
                         }
                     }
+                    fmm::p2m(q, c.center.to_array(), src, &ranges);
                 });
         }
     }
 
-    /// Each group's local expansion of its M2L list (in parallel over groups).
+    /// The local expansion of every target cell, top-down (its parent's
+    /// shifted, plus its M2L list), each level in parallel; then each group's
+    /// field coefficients.
     fn local_pass(&mut self) {
         let cells = &self.cells;
         let (m2l, qslot, exps) = (&self.m2l, &self.qslot, &self.expansions);
+        for l in 0..self.tlevels.len() - 1 {
+            let (lo, hi) = (self.tlevels[l], self.tlevels[l + 1]);
+            let (done, now) = self.potentials.split_at_mut(lo);
+            now[..hi - lo]
+                .par_iter_mut()
+                .zip(self.targets[lo..hi].par_iter())
+                .for_each(|(pot, t)| {
+                    let z = cells[t.cell as usize].center;
+                    let inherited = if t.parent == u32::MAX {
+                        None
+                    } else {
+                        done[t.parent as usize].as_ref().map(|p| {
+                            let zp = cells[self.targets[t.parent as usize].cell as usize].center;
+                            fmm::l2l(p, (z.as_dvec3() - zp.as_dvec3()).to_array())
+                        })
+                    };
+                    let list = &m2l[t.m2l.0 as usize..t.m2l.1 as usize];
+                    *pot = if list.is_empty() {
+                        inherited
+                    } else {
+                        let mut lam = inherited.unwrap_or([0.0; fmm::NL]);
+                        fmm::m2l(&mut lam, z.to_array(), list.len(), |k| {
+                            let c = list[k] as usize;
+                            (cells[c].center.to_array(), &exps[qslot[c] as usize])
+                        });
+                        Some(lam)
+                    };
+                });
+        }
+        let pots = &self.potentials;
         self.locals
             .par_iter_mut()
             .zip(self.groups.par_iter())
             .for_each(|(loc, g)| {
-                let list = &m2l[g.m2l.0 as usize..g.m2l.1 as usize];
-                *loc = (!list.is_empty()).then(|| {
-                    fmm::local(cells[g.cell as usize].center.to_array(), list.len(), |k| {
-                        let c = list[k] as usize;
-                        (cells[c].center.to_array(), &exps[qslot[c] as usize])
-                    })
-                });
+                *loc = pots[g.target as usize]
+                    .as_ref()
+                    .map(fmm::field_coefficients);
             });
     }
 
@@ -640,10 +749,17 @@ impl DipoleSum {
                     let g = this.groups[blk.group as usize];
                     if let Some(loc) = &this.locals[blk.group as usize] {
                         let z = this.cells[g.cell as usize].center.to_array();
-                        fmm::l2p(loc, z, &t.x, &t.y, &t.z, [&mut acc.x, &mut acc.y, &mut acc.z]);
+                        fmm::l2p(
+                            loc,
+                            z,
+                            &t.x,
+                            &t.y,
+                            &t.z,
+                            [&mut acc.x, &mut acc.y, &mut acc.z],
+                        );
                     }
                 } else {
-                    p2p(&t, &mut acc, s, 0, n, this.h);
+                    acc = direct_block(&t, s, n, this.h);
                 }
                 for (j, o) in chunk.iter_mut().enumerate() {
                     *o = Vec3::new(acc.x[j], acc.y[j], acc.z[j]) * INV_4PI;
@@ -654,6 +770,31 @@ impl DipoleSum {
             .zip(rank.par_iter())
             .for_each(|(o, &k)| *o = sorted[k as usize]);
         self.scratch = sorted;
+    }
+}
+
+/// Sources per f32 partial sum of the direct sum.
+const DIRECT_CHUNK: usize = 512;
+
+/// The direct sum of all `n` sources at one block: f32 partial sums over
+/// [`DIRECT_CHUNK`] sources added in f64, so that rounding does not grow with
+/// N (a single f32 sum over 10⁵ sources has ~5e-4 relative error here, where
+/// large near-field terms cancel).
+fn direct_block(t: &TargetBlock, s: &Sources, n: usize, h: f32) -> Acc {
+    let mut sum = [[0.0f64; BLOCK]; 3];
+    for lo in (0..n).step_by(DIRECT_CHUNK) {
+        let mut acc = Acc::default();
+        p2p(t, &mut acc, s, lo, (lo + DIRECT_CHUNK).min(n), h);
+        for (s, a) in sum.iter_mut().zip([&acc.x, &acc.y, &acc.z]) {
+            for (s, a) in s.iter_mut().zip(a) {
+                *s += *a as f64;
+            }
+        }
+    }
+    Acc {
+        x: sum[0].map(|v| v as f32),
+        y: sum[1].map(|v| v as f32),
+        z: sum[2].map(|v| v as f32),
     }
 }
 
@@ -682,8 +823,7 @@ pub fn direct_field_at(
             let ty: Vec<f32> = chunk.iter().map(|&i| positions[i].y).collect();
             let tz: Vec<f32> = chunk.iter().map(|&i| positions[i].z).collect();
             let t = TargetBlock::load(&tx, &ty, &tz);
-            let mut acc = Acc::default();
-            p2p(&t, &mut acc, &src, 0, n, h);
+            let acc = direct_block(&t, &src, n, h);
             (0..chunk.len())
                 .map(|j| Vec3::new(acc.x[j], acc.y[j], acc.z[j]) * INV_4PI)
                 .collect()
@@ -737,7 +877,7 @@ mod tests {
 
     #[test]
     fn tree_matches_direct_on_random_clouds_within_theta_bound() {
-        for (seed, theta) in [(1, 0.3f32), (2, 0.5), (3, 0.7)] {
+        for (seed, theta) in [(4, 0.18f32), (1, 0.3), (2, 0.5), (3, 0.7)] {
             let (pos, m) = cloud(6000, seed);
             let h = 0.001;
             let mut direct = DipoleSum::new(&pos, h, Method::Direct);
@@ -753,6 +893,9 @@ mod tests {
             let mut b = vec![Vec3::ZERO; pos.len()];
             direct.field(&m, &mut a);
             tree.field(&m, &mut b);
+            // The cell–cell (M2L) far field is in play, not only Barnes–Hut.
+            let counts = tree.interaction_counts();
+            assert!(counts.m2l_per_group > 1.0, "theta {theta}: {counts:?}");
             let e = rms_rel(&b, &a);
             // The documented accuracy: relative RMS error below about 0.15 θ³.
             let bound = 0.15 * (theta as f64).powi(3);

@@ -7,7 +7,10 @@
 //! RMS relative error against the direct sum at 4,096 sampled particles;
 //! `build_ms` for the tree and interaction lists, once per step; `solve_ms`
 //! and `iterations` of a whole solve from a cold start to relative residual
-//! 1e-4) and `magnetization/direct` (the O(N²) sum, `median_ms` per evaluation).
+//! 1e-4; the load-independent cost per target: `direct_sources_per_block`
+//! summed directly, `multipoles_per_block` (M2P), and `m2l_per_group`
+//! cell–cell expansions per group of `particles_per_group`) and
+//! `magnetization/direct` (the O(N²) sum, `median_ms` per evaluation).
 //! `cpu_ms` is the process CPU time per evaluation (all threads): on a shared
 //! machine it is the figure to compare. For tuning, `FF_THETA`, `FF_LEAF` and
 //! `FF_SIDES` (e.g. `32,64`) override θ, the leaf size and the layer sizes;

@@ -50,7 +50,7 @@ pub const LANES: usize = 16;
 /// Multipole of a cell (the Q_γ above).
 pub type Multipole = [f32; NQ];
 
-/// Field coefficients of a group's local expansion: 4πH_i(z + y) = Σ_β c[i][β] y^β.
+/// Field coefficients of a group's local expansion: 4πH_i(z + y) = Σ_β c_iβ y^β.
 pub type Local = [[f32; NW]; 3];
 
 struct Tables {

@@ -7,9 +7,10 @@
 //! particle's own field (−M/3, the Lorentz cavity term of a sphere) and the
 //! smoothed dipole field of all others ([`kernel`]). With M = f(H) (linear χ or
 //! Langevin) this is solved by conjugate gradients ([`solve`]), warm-started
-//! from the previous step, the dipole sum by Barnes–Hut or directly ([`tree`]).
+//! from the previous step, the dipole sum by a tree (cell–cell expansions far
+//! away, [`fmm`]; Barnes–Hut nearer) or directly ([`tree`]).
 
-mod fmm;
+pub mod fmm;
 pub mod kernel;
 mod simd;
 pub mod solve;
@@ -181,10 +182,10 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("saturation", "A/m", 30e3, "saturation magnetization Ms (langevin only)").positive(),
         ParamSpec::float("particle_volume", "m³", 0.0, "volume V of one particle (default: the particles' spacing³)").positive().optional(),
         ParamSpec::float("smoothing", "", 1.5, "near-field smoothing radius h as a multiple of V^(1/3); exact dipole field beyond h").positive().constant(),
-        ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: Barnes–Hut octree (N log N) or direct (N², the reference)").constant(),
-        ParamSpec::float("theta", "", 0.18, "Barnes–Hut opening angle, the accuracy parameter: relative RMS error of the particle field ≈ 0.1·θ³ (below 0.15·θ³)").positive().max(1.0).constant(),
+        ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: octree with cell–cell (FMM) far field and Barnes–Hut near field (O(N)), or direct (N², the reference)").constant(),
+        ParamSpec::float("theta", "", 0.18, "opening angle of the tree, the accuracy parameter: a cell of radius b is used as a multipole at distance d from a block when b < θ d, and expanded about a target cell when the two radii add to less than min(2.5 θ, 0.6) d; relative RMS error of the particle field ≈ 0.1·θ³ (below 0.15·θ³)").positive().max(1.0).constant(),
         ParamSpec::int("leaf_size", "", 16, "most particles in an octree leaf").min(1.0).max(4096.0),
-        ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is ~1e-3 at the default θ)").positive().max(0.5).constant(),
+        ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is 3–6e-4 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
     ]
 }

@@ -7,7 +7,7 @@
 //! - `Tree`: an octree over the Morton-sorted particles with two kinds of far
 //!   field (Eq. 5's sum is the gradient of a Laplace potential of dipole
 //!   sources). Far away, FMM style ([`super::fmm`]): the tree is cut into
-//!   target groups of at most [`GROUP`] particles; every target cell (group
+//!   target groups of at most `GROUP` (64) particles; every target cell (group
 //!   or ancestor) gets a local Taylor expansion, its parent's shifted (L2L)
 //!   plus the order-6 expansions (M2L) of the source cells well separated
 //!   from it (r_target + r_cell < θ_L d, θ_L = min(2.5 θ, 0.6)), found by a

@@ -905,7 +905,8 @@ mod tests {
 
     #[test]
     fn tree_is_deterministic_across_thread_counts() {
-        let (pos, m) = cloud(3000, 7);
+        // Large enough that the cell–cell expansions (and their level-parallel passes) take part.
+        let (pos, m) = cloud(6000, 7);
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -920,11 +921,13 @@ mod tests {
                         leaf_size: 16,
                     },
                 );
+                assert!(t.interaction_counts().m2l_per_group > 1.0);
                 let mut out = vec![Vec3::ZERO; pos.len()];
                 t.field(&m, &mut out);
                 out
             })
         };
+        assert_eq!(run(1), run(2));
         assert_eq!(run(1), run(3));
     }
 

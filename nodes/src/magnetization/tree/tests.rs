@@ -1,0 +1,97 @@
+//! Tests of the fast and direct dipole sums.
+
+use super::*;
+
+/// Deterministic pseudo-random numbers in [0, 1) (SplitMix64).
+fn rng(seed: u64) -> impl FnMut() -> f32 {
+    let mut s = seed;
+    move || {
+        s = s.wrapping_add(0x9E3779B97F4A7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+fn rms_rel(a: &[Vec3], b: &[Vec3]) -> f64 {
+    rms_relative_error(a, b)
+}
+
+fn cloud(n: usize, seed: u64) -> (Vec<Vec3>, Vec<Vec3>) {
+    let mut r = rng(seed);
+    let pos: Vec<Vec3> = (0..n)
+        .map(|_| Vec3::new(r(), r(), 0.3 * r()) * 0.05)
+        .collect();
+    // Moments roughly aligned, as in a magnetized fluid, with a random part.
+    let m: Vec<Vec3> = (0..n)
+        .map(|_| Vec3::new(r() - 0.5, r() - 0.5, 1.0 + r()) * 1e-6)
+        .collect();
+    (pos, m)
+}
+
+#[test]
+fn tree_matches_direct_on_random_clouds_within_theta_bound() {
+    for (seed, theta) in [(4, 0.18f32), (1, 0.3), (2, 0.5), (3, 0.7)] {
+        let (pos, m) = cloud(6000, seed);
+        let h = 0.001;
+        let mut direct = DipoleSum::new(&pos, h, Method::Direct);
+        let mut tree = DipoleSum::new(
+            &pos,
+            h,
+            Method::Tree {
+                theta,
+                leaf_size: 16,
+            },
+        );
+        let mut a = vec![Vec3::ZERO; pos.len()];
+        let mut b = vec![Vec3::ZERO; pos.len()];
+        direct.field(&m, &mut a);
+        tree.field(&m, &mut b);
+        // The cell–cell (M2L) far field is in play, not only Barnes–Hut.
+        let counts = tree.interaction_counts();
+        assert!(counts.m2l_per_group > 1.0, "theta {theta}: {counts:?}");
+        let e = rms_rel(&b, &a);
+        // The documented accuracy: relative RMS error below about 0.15 θ³.
+        let bound = 0.15 * (theta as f64).powi(3);
+        assert!(e < bound, "theta {theta}: rms relative error {e} > {bound}");
+    }
+}
+
+#[test]
+fn tree_is_deterministic_across_thread_counts() {
+    // Large enough that the cell–cell expansions (and their level-parallel passes) take part.
+    let (pos, m) = cloud(6000, 7);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut t = DipoleSum::new(
+                &pos,
+                0.001,
+                Method::Tree {
+                    theta: 0.5,
+                    leaf_size: 16,
+                },
+            );
+            assert!(t.interaction_counts().m2l_per_group > 1.0);
+            let mut out = vec![Vec3::ZERO; pos.len()];
+            t.field(&m, &mut out);
+            out
+        })
+    };
+    assert_eq!(run(1), run(2));
+    assert_eq!(run(1), run(3));
+}
+
+#[test]
+fn coincident_particles_give_finite_fields() {
+    let pos = vec![Vec3::ZERO, Vec3::ZERO, Vec3::new(0.001, 0.0, 0.0)];
+    let m = vec![Vec3::Z; 3];
+    let mut d = DipoleSum::new(&pos, 0.0015, Method::Direct);
+    let mut out = vec![Vec3::ZERO; 3];
+    d.field(&m, &mut out);
+    assert!(out.iter().all(|v| v.is_finite()), "{out:?}");
+}

@@ -155,7 +155,8 @@ pub fn dipole_scene(
     fields_from(particles, mesh, Magnets { sources }, chi)
 }
 
-fn fields_from(particles: Particles, mesh: Mesh, magnets: Magnets, chi: f32) -> Scene {
+/// The scene of `particles` with surface `mesh` in the field of `magnets`; M = χ H.
+pub fn fields_from(particles: Particles, mesh: Mesh, magnets: Magnets, chi: f32) -> Scene {
     let h: Vec<Vec3> = particles
         .positions
         .iter()

@@ -588,24 +588,7 @@ fn two_heaps() -> Scene {
             })
             .collect(),
     };
-    let h: Vec<Vec3> = particles
-        .positions
-        .iter()
-        .map(|&x| magnets.approx_h_at(x))
-        .collect();
-    let m: Vec<Vec3> = h.iter().map(|&h| h * 0.8).collect();
-    let field = |name: &str, values: Vec<Vec3>| VectorField {
-        name: name.into(),
-        positions: particles.positions.clone(),
-        values,
-    };
-    Scene {
-        h: field("h", h),
-        m: field("m", m),
-        particles,
-        mesh,
-        magnets,
-    }
+    scene::fields_from(particles, mesh, magnets, 0.8)
 }
 
 #[test]

@@ -151,6 +151,11 @@ impl Node for MagnetizationNode {
         metrics.push("mean_m_z", mean_m.z);
         let max_h = hfield.iter().map(|v| v.length()).fold(0.0f32, f32::max);
         metrics.push("max_h", max_h as f64);
+        // The fast sum's load per target particle (what an evaluation costs).
+        let counts = sum.interaction_counts();
+        metrics.push("direct_sources_per_particle", counts.direct_per_target);
+        metrics.push("multipoles_per_particle", counts.multipoles_per_target);
+        metrics.push("m2l_per_group", counts.m2l_per_group);
         let positions = particles.positions.clone();
         self.warm_h = hfield.clone();
         ctx.emit(
@@ -200,7 +205,7 @@ pub fn register(r: &mut Registry) {
     .input(PortSpec::new("h0", StreamType::VectorField, "field of each source at the particles; all inputs add").multi().unit("A/m"))
     .output(PortSpec::new("h", StreamType::VectorField, "total field H at each particle").unit("A/m"))
     .output(PortSpec::new("m", StreamType::VectorField, "magnetization M at each particle").unit("A/m"))
-    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, mean_m_{x,y,z} (A/m), max_h (A/m)"));
+    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, mean_m_{x,y,z} (A/m), max_h (A/m), direct_sources_per_particle, multipoles_per_particle, m2l_per_group (the fast sum's load)"));
     info.params = param_specs();
     r.register_fn(info, |_p, _ctx| {
         Ok(Box::new(MagnetizationNode {

@@ -550,12 +550,7 @@ mod tests {
             let mut qc = [0.0; NQ];
             let mut srcs = Sources::default();
             for (p, m) in half {
-                srcs.x.push(p.x);
-                srcs.y.push(p.y);
-                srcs.z.push(p.z);
-                srcs.mx.push(m.x);
-                srcs.my.push(m.y);
-                srcs.mz.push(m.z);
+                srcs.push(*p, *m);
             }
             p2m(&mut qc, cc.to_array(), &srcs, &[(0, 20)]);
             m2m(&mut q, cb, &qc, cc.to_array());

@@ -89,6 +89,18 @@ pub struct Sources {
     pub mz: Vec<f32>,
 }
 
+impl Sources {
+    /// Appends a source at `p` (m) with moment `m` (A·m²).
+    pub fn push(&mut self, p: glam::Vec3, m: glam::Vec3) {
+        self.x.push(p.x);
+        self.y.push(p.y);
+        self.z.push(p.z);
+        self.mx.push(m.x);
+        self.my.push(m.y);
+        self.mz.push(m.z);
+    }
+}
+
 /// The smoothed radial factor B(r)·4π for r < h (see the module doc).
 #[inline(always)]
 fn b_near(q: f32, inv_h5: f32) -> f32 {
@@ -227,12 +239,10 @@ mod tests {
         let mut s = Sources::default();
         for k in 0..7 {
             let f = k as f32;
-            s.x.push(0.001 * f);
-            s.y.push(0.0005 * f * f);
-            s.z.push(-0.0003 * f);
-            s.mx.push(1.0 + f);
-            s.my.push(0.5 - f);
-            s.mz.push(0.25 * f);
+            s.push(
+                Vec3::new(0.001 * f, 0.0005 * f * f, -0.0003 * f),
+                Vec3::new(1.0 + f, 0.5 - f, 0.25 * f),
+            );
         }
         let tx: Vec<f32> = (0..5).map(|j| 0.0013 * j as f32).collect();
         let ty: Vec<f32> = (0..5).map(|j| -0.0007 * j as f32).collect();

@@ -40,12 +40,7 @@ pub fn direct_field_at(
 ) -> Vec<Vec3> {
     let mut src = Sources::default();
     for (p, m) in positions.iter().zip(moments) {
-        src.x.push(p.x);
-        src.y.push(p.y);
-        src.z.push(p.z);
-        src.mx.push(m.x);
-        src.my.push(m.y);
-        src.mz.push(m.z);
+        src.push(*p, *m);
     }
     let n = positions.len();
     let blocks: Vec<Vec<Vec3>> = targets

@@ -19,6 +19,7 @@ struct Capture {
     last: Option<Particles>,
     frame: Option<Image>,
     max_m: f32,
+    magnetization_metrics: Option<Metrics>,
 }
 
 impl Observer for Capture {
@@ -49,6 +50,7 @@ impl Observer for Capture {
                     .fold(self.max_m, f32::max);
             }
             ("frames", Stream::Image(i)) => self.frame = Some(i.clone()),
+            ("magnetization", Stream::Metrics(m)) => self.magnetization_metrics = Some(m.clone()),
             _ => {}
         }
         Ok(())
@@ -121,6 +123,18 @@ fn layer_gathers_toward_a_magnet_below_and_frames_show_it() {
     // Near: magnetized well above M_c ≈ 6.5 kA/m; far: hardly at all.
     assert!(near.max_m > 10_000.0, "max |M| near = {}", near.max_m);
     assert!(far.max_m < 1_000.0, "max |M| far = {}", far.max_m);
+    // The solve reports the fast sum's load: some sources summed directly,
+    // far fewer than all of them, the rest through multipoles.
+    let m = near.magnetization_metrics.as_ref().unwrap();
+    let (direct, multipoles) = (
+        m.get("direct_sources_per_particle").unwrap(),
+        m.get("multipoles_per_particle").unwrap(),
+    );
+    assert!(
+        direct > 1.0 && direct < 0.5 * n1.len() as f64 && multipoles > 1.0,
+        "direct {direct}, multipoles {multipoles} per particle of {}",
+        n1.len()
+    );
     // The Kelvin force pulls the fluid toward the magnet's axis: after the
     // same time the mean radius is smaller than without the magnet (where the
     // coarse initial lattice only settles) by at least 1% of the dish radius.

@@ -263,8 +263,10 @@ pub fn trace(
     // time; a grown tip nearer than l/2 to a tip already placed (the lattice
     // folding over itself) is left out, and growth stops there.
     let mut spacing = TipSpacing::new(0.5 * l);
-    for p in tips.values() {
-        spacing.insert(*p);
+    for (k, p) in &tips {
+        if !virtual_tips.contains(k) {
+            spacing.insert(*p);
+        }
     }
     let ring_of = |k: (i32, i32)| ctx.pattern.ring(k.0, k.1);
     let mut frontier: Vec<(i32, i32)> = open.iter().copied().collect();

@@ -124,14 +124,15 @@ fn layer_gathers_toward_a_magnet_below_and_frames_show_it() {
     assert!(near.max_m > 10_000.0, "max |M| near = {}", near.max_m);
     assert!(far.max_m < 1_000.0, "max |M| far = {}", far.max_m);
     // The solve reports the fast sum's load: some sources summed directly,
-    // far fewer than all of them, the rest through multipoles.
+    // fewer than all of them (in this small 1,400-particle dish about half
+    // lie in the near field), the rest through multipoles.
     let m = near.magnetization_metrics.as_ref().unwrap();
     let (direct, multipoles) = (
         m.get("direct_sources_per_particle").unwrap(),
         m.get("multipoles_per_particle").unwrap(),
     );
     assert!(
-        direct > 1.0 && direct < 0.5 * n1.len() as f64 && multipoles > 1.0,
+        direct > 1.0 && direct < 0.75 * n1.len() as f64 && multipoles > 1.0,
         "direct {direct}, multipoles {multipoles} per particle of {}",
         n1.len()
     );

@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{Chunk, Local, split_mut};
+use super::pressure::divergence_increment;
 use super::simd;
 
 /// Coefficients of the non-pressure forces.
@@ -61,6 +62,9 @@ pub fn normals(chunks: &[Chunk], h: f32, n: &mut [Vec3]) {
 /// `warm` (or empty) is a pressure stiffness whose acceleration
 /// (`pressure::apply_pressure`) is applied in the same pass: the density
 /// solve's warm start, fused here to save a pass over the lists.
+/// With `rates`, the pass also does what `pressure::divergence_rates` does
+/// at the incoming velocities `v` (the divergence solve's last check, fused
+/// here for the same reason) and returns its residual; else it returns 0.
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_forces(
     chunks: &[Chunk],
@@ -75,8 +79,15 @@ pub fn integrate_forces(
     warm: &[f32],
     dt: f32,
     v_out: &mut [Vec3],
-) {
+    rates: Option<&mut [f32]>,
+) -> f64 {
     assert!(warm.is_empty() || warm.len() == v.len());
+    let inv_dt = 1.0 / dt;
+    let with_rates = rates.is_some();
+    let rparts: Vec<Option<&mut [f32]>> = match rates {
+        Some(r) => split_mut(chunks, r).into_iter().map(Some).collect(),
+        None => (0..chunks.len()).map(|_| None).collect(),
+    };
     let eps = 0.01 * s.h * s.h;
     let visc = 10.0 * s.viscosity;
     let mass = s.rest_density * s.volume;
@@ -87,58 +98,80 @@ pub fn integrate_forces(
     // Viscosity (and the warm start) alone, the common case, has a vector loop.
     let simple = !tension && s.xsph == 0.0;
     let avx512 = simple && simd::avx512();
-    chunks.par_iter().zip(parts).for_each(|(ch, out)| {
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
-            // SAFETY: AVX-512F checked; list indices are particles of x, v and warm.
-            unsafe {
-                viscosity_chunk_avx512(ch, local, x, v, external, s, warm, eps, visc, dt, out)
-            };
-            return;
-        }
-        let _ = avx512;
-        for i in ch.begin..ch.end {
-            let (xi, vi) = (x[i], v[i]);
-            let p = ch.of(i);
-            let mut a = s.gravity;
-            if let Some(e) = external.get(i) {
-                a += *e;
+    let sums: Vec<f64> = chunks
+        .par_iter()
+        .zip(parts)
+        .zip(rparts)
+        .map(|((ch, out), mut rout)| {
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                // SAFETY: AVX-512F checked; list indices are particles of x, v and warm.
+                return unsafe {
+                    viscosity_chunk_avx512(
+                        ch, local, x, v, external, s, warm, eps, visc, dt, out, rout,
+                    )
+                };
             }
-            let mut av = Vec3::ZERO;
-            let mut at = Vec3::ZERO;
-            let mut ax = Vec3::ZERO;
-            let mut ap = Vec3::ZERO;
-            let ki = warm.get(i).copied().unwrap_or(0.0);
-            for k in 0..p.len() {
-                let (j, gij) = p.get(k);
-                let d = xi - x[j];
-                let r2 = d.length_squared();
-                let vij = vi - v[j];
-                av += gij * (vij.dot(d) / (r2 + eps));
-                if let Some(kj) = warm.get(j) {
-                    ap += gij * (ki + kj);
+            let _ = avx512;
+            let mut residual = 0.0;
+            for i in ch.begin..ch.end {
+                let (xi, vi) = (x[i], v[i]);
+                let p = ch.of(i);
+                let mut a = s.gravity;
+                if let Some(e) = external.get(i) {
+                    a += *e;
                 }
-                if s.xsph > 0.0 {
-                    ax -= vij * kernel.w(r2.sqrt());
+                let mut av = Vec3::ZERO;
+                let mut at = Vec3::ZERO;
+                let mut ax = Vec3::ZERO;
+                let mut ap = Vec3::ZERO;
+                let mut rate = 0.0;
+                let ki = warm.get(i).copied().unwrap_or(0.0);
+                for k in 0..p.len() {
+                    let (j, gij) = p.get(k);
+                    let d = xi - x[j];
+                    let r2 = d.length_squared();
+                    let vij = vi - v[j];
+                    av += gij * (vij.dot(d) / (r2 + eps));
+                    rate += vij.dot(gij);
+                    if let Some(kj) = warm.get(j) {
+                        ap += gij * (ki + kj);
+                    }
+                    if s.xsph > 0.0 {
+                        ax -= vij * kernel.w(r2.sqrt());
+                    }
+                    if tension {
+                        let r = r2.sqrt();
+                        let kij = 2.0 / (local[i].density + local[j].density);
+                        let coh = d * (mass * cohesion.c(r) / r.max(1e-12));
+                        // Akinci et al. weigh curvature against cohesion with masses in kg
+                        // (F = −γ m_i (n_i − n_j)): the same γ here, times 1 kg/m³.
+                        let curv = normals[i] - normals[j];
+                        at -= (coh + curv) * kij;
+                    }
                 }
-                if tension {
-                    let r = r2.sqrt();
-                    let kij = 2.0 / (local[i].density + local[j].density);
-                    let coh = d * (mass * cohesion.c(r) / r.max(1e-12));
-                    // Akinci et al. weigh curvature against cohesion with masses in kg
-                    // (F = −γ m_i (n_i − n_j)): the same γ here, times 1 kg/m³.
-                    let curv = normals[i] - normals[j];
-                    at -= (coh + curv) * kij;
+                a += av * visc + at * s.gamma;
+                if !warm.is_empty() {
+                    a -= ap + local[i].grad_b * (2.0 * ki);
+                }
+                // XSPH: v_i += ε Σ_j V_j (v_j − v_i) W_ij.
+                out[i - ch.begin] = vi + a * dt + ax * (s.xsph * s.volume);
+                if let Some(r) = rout.as_deref_mut() {
+                    // Summed as `pressure::density_rate_pass` does.
+                    let rate = vi.dot(local[i].grad_b) + rate;
+                    let (dk, e) = divergence_increment(&local[i], rate, inv_dt);
+                    r[i - ch.begin] = dk;
+                    residual += e;
                 }
             }
-            a += av * visc + at * s.gamma;
-            if !warm.is_empty() {
-                a -= ap + local[i].grad_b * (2.0 * ki);
-            }
-            // XSPH: v_i += ε Σ_j V_j (v_j − v_i) W_ij.
-            out[i - ch.begin] = vi + a * dt + ax * (s.xsph * s.volume);
-        }
-    });
+            residual
+        })
+        .collect();
+    if !with_rates {
+        return 0.0;
+    }
+    // Chunk sums added in chunk order: independent of thread scheduling.
+    sums.iter().sum::<f64>() / v.len() as f64 * dt as f64
 }
 
 /// The chunk loop of [`integrate_forces`] for viscosity without surface
@@ -163,7 +196,10 @@ unsafe fn viscosity_chunk_avx512(
     visc: f32,
     dt: f32,
     out: &mut [Vec3],
-) {
+    mut rates: Option<&mut [f32]>,
+) -> f64 {
+    let inv_dt = 1.0 / dt;
+    let mut residual = 0.0;
     for i in ch.begin..ch.end {
         let (xi, vi) = (x[i], v[i]);
         let mut a = s.gravity;
@@ -172,11 +208,131 @@ unsafe fn viscosity_chunk_avx512(
         }
         let ki = warm.get(i).copied().unwrap_or(0.0);
         // SAFETY: forwarded from the caller.
-        let (av, ap) = unsafe { simd::viscosity_sum(ch.of(i), x, v, warm, xi, vi, ki, eps) };
+        let (av, ap, rate) = unsafe { simd::viscosity_sum(ch.of(i), x, v, warm, xi, vi, ki, eps) };
         a += av * visc;
         if !warm.is_empty() {
             a -= ap + local[i].grad_b * (2.0 * ki);
         }
         out[i - ch.begin] = vi + a * dt;
+        if let Some(r) = rates.as_deref_mut() {
+            let rate = vi.dot(local[i].grad_b) + rate;
+            let (dk, e) = divergence_increment(&local[i], rate, inv_dt);
+            r[i - ch.begin] = dk;
+            residual += e;
+        }
+    }
+    residual
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::DVec3;
+
+    use super::super::neighbors::{
+        BoundarySet, CellIndex, Grid, build_lists, make_chunks, sort_by_cell,
+    };
+    use super::super::pressure::divergence_rates;
+    use super::*;
+
+    /// The divergence check carried by the forces' pass gives the same
+    /// increments and residual as the rate pass it replaces.
+    #[test]
+    fn fused_divergence_check_matches_the_rate_pass() {
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        // A jittered lattice block (spacing 0.05 m, h = 0.1 m) with a wall layer below.
+        let mut x = vec![];
+        for k in 0..10 {
+            for j in 0..10 {
+                for i in 0..10 {
+                    let p = Vec3::new(i as f32, j as f32, k as f32) * 0.05 + Vec3::splat(0.1);
+                    x.push(p + Vec3::new(rnd(), rnd(), rnd()) * 0.01);
+                }
+            }
+        }
+        let wall: Vec<Vec3> = (0..400)
+            .map(|n| Vec3::new((n % 20) as f32 * 0.03, (n / 20) as f32 * 0.03, 0.06))
+            .collect();
+        let grid = Grid::new(DVec3::ZERO, DVec3::splat(1.0), 0.1);
+        let (mut keys, mut cells, mut perm) = (vec![], CellIndex::default(), vec![]);
+        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
+        let x: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
+        let boundary = BoundarySet::new(&grid, wall, 1.0e-4);
+        let mut chunks = vec![];
+        make_chunks(&cells, &mut chunks);
+        let mut local = vec![Local::default(); x.len()];
+        let kernel = CubicSpline::new(0.1);
+        let volume = 1.25e-4;
+        build_lists(
+            &grid,
+            &cells,
+            &x,
+            &boundary,
+            &kernel,
+            volume,
+            &mut chunks,
+            &mut local,
+            None,
+        );
+        let v: Vec<Vec3> = (0..x.len())
+            .map(|_| Vec3::new(rnd(), rnd(), rnd()))
+            .collect();
+        let dt = 0.002;
+        let mut dk_pass = vec![0.0; x.len()];
+        let err_pass = divergence_rates(&chunks, &local, &v, &mut dk_pass, dt);
+        let s = ForceSettings {
+            viscosity: 1e-6,
+            gamma: 0.0,
+            rest_density: 1000.0,
+            volume,
+            h: 0.1,
+            gravity: Vec3::new(0.0, 0.0, -9.81),
+            xsph: 0.0,
+        };
+        let mut out = vec![Vec3::ZERO; x.len()];
+        let mut dk_fused = vec![0.0; x.len()];
+        let cohesion = Cohesion::new(0.1);
+        let err_fused = integrate_forces(
+            &chunks,
+            &local,
+            &x,
+            &v,
+            &[],
+            &[],
+            &cohesion,
+            &kernel,
+            &s,
+            &[],
+            dt,
+            &mut out,
+            Some(&mut dk_fused),
+        );
+        assert!(err_pass > 0.0 && dk_pass.iter().filter(|&&d| d > 0.0).count() > 100);
+        assert_eq!(err_fused, err_pass);
+        assert_eq!(dk_fused, dk_pass);
+        // Without the check the pass reports no residual and leaves forces alike.
+        let mut out2 = vec![Vec3::ZERO; x.len()];
+        let none = integrate_forces(
+            &chunks,
+            &local,
+            &x,
+            &v,
+            &[],
+            &[],
+            &cohesion,
+            &kernel,
+            &s,
+            &[],
+            dt,
+            &mut out2,
+            None,
+        );
+        assert_eq!(none, 0.0);
+        assert_eq!(out, out2);
     }
 }

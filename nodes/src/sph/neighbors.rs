@@ -268,13 +268,21 @@ pub struct Soa {
 }
 
 impl Soa {
+    /// The arrays carry [`Soa::PAD`] zeros past the last point (whole-block reads).
     pub fn new(p: &[Vec3]) -> Soa {
+        let pad = |mut v: Vec<f32>| {
+            v.resize(p.len() + Self::PAD, 0.0);
+            v
+        };
         Soa {
-            x: p.par_iter().map(|p| p.x).collect(),
-            y: p.par_iter().map(|p| p.y).collect(),
-            z: p.par_iter().map(|p| p.z).collect(),
+            x: pad(p.par_iter().map(|p| p.x).collect()),
+            y: pad(p.par_iter().map(|p| p.y).collect()),
+            z: pad(p.par_iter().map(|p| p.z).collect()),
         }
     }
+
+    /// Readable elements past the last point.
+    pub const PAD: usize = 32;
 }
 
 /// Static boundary particles, sorted into the same grid once.
@@ -362,25 +370,32 @@ impl Candidates {
         self.z.clear();
         self.idx.clear();
     }
-    /// Appends the points `range` of `soa` (plain copies of contiguous runs).
-    #[inline(always)]
-    fn extend(&mut self, soa: &Soa, range: std::ops::Range<usize>, avx512: bool) {
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
-            // SAFETY: AVX-512F checked by the caller.
-            unsafe {
-                simd::append32(&mut self.x, &soa.x[range.clone()]);
-                simd::append32(&mut self.y, &soa.y[range.clone()]);
-                simd::append32(&mut self.z, &soa.z[range.clone()]);
-            }
-            self.idx.extend(range.start as u32..range.end as u32);
-            return;
-        }
-        let _ = avx512;
+    /// Appends the points `range` of `soa`.
+    fn extend(&mut self, soa: &Soa, range: std::ops::Range<usize>) {
         self.x.extend_from_slice(&soa.x[range.clone()]);
         self.y.extend_from_slice(&soa.y[range.clone()]);
         self.z.extend_from_slice(&soa.z[range.clone()]);
         self.idx.extend(range.start as u32..range.end as u32);
+    }
+    /// Replaces the candidates by the points `runs` of `soa` (see
+    /// [`simd::gather_runs`]).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn gather_avx512(&mut self, soa: &Soa, runs: &[(u32, u32)]) {
+        // SAFETY: AVX-512F as the caller promises; `Soa` arrays carry
+        // `Soa::PAD` elements past their points.
+        unsafe {
+            simd::gather_runs(
+                [&soa.x, &soa.y, &soa.z],
+                runs,
+                [&mut self.x, &mut self.y, &mut self.z],
+                &mut self.idx,
+            );
+        }
     }
     /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`,
     /// in candidate order (the scalar path; [`simd::select`] is the AVX-512
@@ -424,14 +439,27 @@ fn fluid_and_wall_sums_avx512(
     // SAFETY: the caller checked AVX-512F; `hits` was reserved for the
     // larger of the two candidate sets.
     unsafe {
-        let m = simd::select(&fc.x, &fc.y, &fc.z, &fc.idx, xi, i as u32, h2, hits);
-        let (rho_f, gsum, sq) = simd::kernel_sums(hits, m, cf);
-        simd::append32(&mut ch.nbr, &hits.idx[..m]);
-        simd::append32(&mut ch.gx, &hits.gx[..m]);
-        simd::append32(&mut ch.gy, &hits.gy[..m]);
-        simd::append32(&mut ch.gz, &hits.gz[..m]);
-        let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits);
-        let (rho_b, gb, _) = simd::kernel_sums(hits, mb, cw);
+        // Fluid neighbours: indices and V_j ∇W_ij straight onto the lists.
+        let m = simd::select(
+            &fc.x,
+            &fc.y,
+            &fc.z,
+            &fc.idx,
+            xi,
+            i as u32,
+            h2,
+            hits,
+            Some(&mut ch.nbr),
+        );
+        let (rho_f, gsum, sq) =
+            simd::kernel_sums(hits, m, cf, Some([&mut ch.gx, &mut ch.gy, &mut ch.gz]));
+        // Walls: their sums only.
+        let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits, None);
+        let (rho_b, gb, _) = if mb > 0 {
+            simd::kernel_sums(hits, mb, cw, None)
+        } else {
+            (0.0, Vec3::ZERO, 0.0)
+        };
         // Self term W(0) V = kv.
         (cf.kv + rho_f + rho_b, gsum, sq, m as u32, gb, mb as u32)
     }
@@ -531,6 +559,30 @@ struct BuildCx<'a> {
     dt: f32,
 }
 
+/// Calls `f` with the particle ranges of the cells `ranks` (ascending),
+/// joining ranges that follow each other; empty ranges are skipped.
+#[inline(always)]
+fn for_runs(ranks: &[u32], start: &[u32], mut f: impl FnMut(std::ops::Range<usize>)) {
+    let mut run = 0..0;
+    for &r in ranks {
+        let (a, b) = (start[r as usize] as usize, start[r as usize + 1] as usize);
+        if a == b {
+            continue;
+        }
+        if a == run.end {
+            run.end = b;
+        } else {
+            if !run.is_empty() {
+                f(run);
+            }
+            run = a..b;
+        }
+    }
+    if !run.is_empty() {
+        f(run);
+    }
+}
+
 /// One chunk of [`build_lists`].
 #[inline(always)]
 fn build_chunk(
@@ -561,6 +613,7 @@ fn build_chunk(
     let mut fc = Candidates::default();
     let mut bc = Candidates::default();
     let mut hits = simd::Hits::default();
+    let (mut fruns, mut bruns) = (Vec::with_capacity(27), Vec::with_capacity(27));
     for c in ch.cell_begin..ch.cell_end {
         let (p0, p1) = (
             cells.start[c as usize] as usize,
@@ -570,19 +623,30 @@ fn build_chunk(
             continue;
         }
         grid.around(c, &mut around);
+        // Ranks ascending are particle ranges ascending: runs of cells that
+        // follow each other in memory (z-order keeps about half of the 27
+        // together, empty cells in between join too) are copied as one.
+        around.sort_unstable();
         fc.clear();
         bc.clear();
-        for &r in &around {
-            let (a, b) = (
-                cells.start[r as usize] as usize,
-                cells.start[r as usize + 1] as usize,
-            );
-            fc.extend(xs, a..b, avx512);
-            let (a, b) = (
-                cb.start[r as usize] as usize,
-                cb.start[r as usize + 1] as usize,
-            );
-            bc.extend(&boundary.soa, a..b, avx512);
+        fruns.clear();
+        bruns.clear();
+        if avx512 {
+            for_runs(&around, &cells.start, |r| {
+                fruns.push((r.start as u32, r.end as u32))
+            });
+            for_runs(&around, &cb.start, |r| {
+                bruns.push((r.start as u32, r.end as u32))
+            });
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX-512F checked by the caller; Soa arrays are padded.
+            unsafe {
+                fc.gather_avx512(xs, &fruns);
+                bc.gather_avx512(&boundary.soa, &bruns);
+            }
+        } else {
+            for_runs(&around, &cells.start, |r| fc.extend(xs, r));
+            for_runs(&around, &cb.start, |r| bc.extend(&boundary.soa, r));
         }
         hits.reserve(fc.x.len().max(bc.x.len()));
         for i in p0..p1 {

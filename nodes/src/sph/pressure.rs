@@ -169,6 +169,34 @@ where
     })
 }
 
+/// The divergence solve's stiffness increment of particle `l` with density
+/// rate `d` (1/s) and its share of the residual: κ^v_i = (1/dt) Dρ_i/Dt α_i
+/// in density-ratio form where the fluid compresses, 0 elsewhere.
+#[inline(always)]
+pub fn divergence_increment(l: &Local, d: f32, inv_dt: f32) -> (f32, f64) {
+    if d <= 0.0 || l.count_all < DIVERGENCE_MIN_NEIGHBOURS {
+        return (0.0, 0.0);
+    }
+    (d * inv_dt * l.alpha, d as f64)
+}
+
+/// The divergence solve's rate pass: writes each particle's stiffness
+/// increment into `dk` and returns the residual, the mean compression rate
+/// × dt (fraction).
+pub fn divergence_rates(
+    chunks: &[Chunk],
+    local: &[Local],
+    v: &[Vec3],
+    dk: &mut [f32],
+    dt: f32,
+) -> f64 {
+    let inv_dt = 1.0 / dt;
+    density_rate_pass(chunks, local, v, dk, |i, d| {
+        divergence_increment(&local[i], d, inv_dt)
+    }) / v.len() as f64
+        * dt as f64
+}
+
 /// Scratch of the DFSPH solves.
 #[derive(Default)]
 pub struct Dfsph {
@@ -195,7 +223,11 @@ pub struct SolveSettings {
 impl Dfsph {
     /// Divergence-free solve (Bender & Koschier 2017, Alg. 2): drives
     /// Dρ/Dt to zero where the fluid is compressing. `kv` holds the summed
-    /// stiffness (warm start in, this step's total out).
+    /// stiffness (warm start in, this step's total out). After each
+    /// pressure update, `check(v, dk, last)` must do what
+    /// [`divergence_rates`] does (write each particle's stiffness increment
+    /// into `dk`, return the residual); `last` tells that the solve may stop
+    /// after it, so a caller can fuse the pass that follows the solve into it.
     #[allow(clippy::too_many_arguments)]
     pub fn divergence(
         &mut self,
@@ -205,6 +237,7 @@ impl Dfsph {
         kv: &mut [f32],
         dt: f32,
         s: SolveSettings,
+        mut check: impl FnMut(&mut [Vec3], &mut [f32], bool) -> f64,
     ) -> SolveStats {
         let n = v.len();
         self.dk.resize(n, 0.0);
@@ -218,18 +251,8 @@ impl Dfsph {
             }
         }
         let mut it = 0;
-        let mut err;
+        let mut err = divergence_rates(chunks, local, v, &mut self.dk, dt);
         loop {
-            let inv_dt = 1.0 / dt;
-            err = density_rate_pass(chunks, local, v, &mut self.dk, |i, d| {
-                let l = &local[i];
-                if d <= 0.0 || l.count_all < DIVERGENCE_MIN_NEIGHBOURS {
-                    return (0.0, 0.0);
-                }
-                // Eq. (κ^v_i = (1/dt) Dρ_i/Dt α_i) in density-ratio form.
-                (d * inv_dt * l.alpha, d as f64)
-            }) / n as f64
-                * dt as f64;
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
@@ -238,6 +261,9 @@ impl Dfsph {
                 *k += d;
             }
             it += 1;
+            // This check may be the last (the solve may stop after it).
+            let last = it >= s.min_iterations;
+            err = check(v, &mut self.dk, last);
         }
         SolveStats {
             iterations: it,

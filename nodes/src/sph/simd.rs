@@ -28,38 +28,23 @@ pub fn avx512() -> bool {
 }
 
 /// Candidates within the support radius of one particle, compacted as
-/// struct of arrays: offsets d = x_i − x_j and index.
-/// Buffers keep 16 slots of slack past `len` for full-width stores.
+/// struct of arrays: offsets d = x_i − x_j (their indices go straight to
+/// the neighbour list). Buffers keep 16 slots of slack for full-width stores.
 #[derive(Default)]
 pub struct Hits {
     pub dx: Vec<f32>,
     pub dy: Vec<f32>,
     pub dz: Vec<f32>,
-    pub idx: Vec<u32>,
-    /// V_j ∇W_ij of each hit by component (filled by [`kernel_sums`]), 1/m.
-    pub gx: Vec<f32>,
-    pub gy: Vec<f32>,
-    pub gz: Vec<f32>,
 }
 
 impl Hits {
     /// Makes room for `n` hits (plus the slack).
     pub fn reserve(&mut self, n: usize) {
         let n = n + 16;
-        for v in [
-            &mut self.dx,
-            &mut self.dy,
-            &mut self.dz,
-            &mut self.gx,
-            &mut self.gy,
-            &mut self.gz,
-        ] {
+        for v in [&mut self.dx, &mut self.dy, &mut self.dz] {
             if v.len() < n {
                 v.resize(n, 0.0);
             }
-        }
-        if self.idx.len() < n {
-            self.idx.resize(n, 0);
         }
     }
 }
@@ -114,11 +99,19 @@ mod x86 {
         own: u32,
         h2: f32,
         hits: &mut Hits,
+        mut idx_out: Option<&mut Vec<u32>>,
     ) -> usize {
         let n = xs.len();
         assert!(ys.len() == n && zs.len() == n && ids.len() == n);
-        assert!(hits.dx.len() >= n + 16 && hits.idx.len() >= n + 16);
+        assert!(hits.dx.len() >= n + 16);
         assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16);
+        let io = match idx_out.as_deref_mut() {
+            Some(o) => {
+                o.reserve(n + 16);
+                o.as_mut_ptr().wrapping_add(o.len()) as *mut i32
+            }
+            None => std::ptr::null_mut(),
+        };
         let (px, py, pz) = (
             _mm512_set1_ps(p.x),
             _mm512_set1_ps(p.y),
@@ -163,15 +156,89 @@ mod x86 {
                     hits.dz.as_mut_ptr().add(m),
                     _mm512_maskz_compress_ps(mask, dz),
                 );
-                _mm512_storeu_epi32(
-                    hits.idx.as_mut_ptr().add(m) as *mut i32,
-                    _mm512_maskz_compress_epi32(mask, id),
-                );
+                if !io.is_null() {
+                    _mm512_storeu_epi32(io.add(m), _mm512_maskz_compress_epi32(mask, id));
+                }
                 m += mask.count_ones() as usize;
             }
             k += 16;
         }
+        if let Some(o) = idx_out {
+            // SAFETY: m ≤ n indices were written into the reserved capacity.
+            unsafe { o.set_len(o.len() + m) };
+        }
         m
+    }
+
+    /// Appends the candidates `runs` (index ranges) of the arrays `src`
+    /// (x, y, z) to `dst` and their indices to `idx`, two whole 16-lane
+    /// blocks per run and more only for longer runs: the runs are about a
+    /// block long, and a masked loop per run and array mispredicts its exit
+    /// every time. Returns the number appended.
+    ///
+    /// # Safety
+    /// AVX-512F; each array of `src` must hold 32 readable elements past the
+    /// end of every run (padding).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn gather_runs(
+        src: [&[f32]; 3],
+        runs: &[(u32, u32)],
+        dst: [&mut Vec<f32>; 3],
+        idx: &mut Vec<u32>,
+    ) -> usize {
+        let total: usize = runs.iter().map(|&(a, b)| (b - a) as usize).sum();
+        let [dx, dy, dz] = dst;
+        for d in [&mut *dx, &mut *dy, &mut *dz] {
+            d.clear();
+            d.reserve(total + 32);
+        }
+        idx.clear();
+        idx.reserve(total + 32);
+        let iota = _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+        let (ox, oy, oz, oi) = (
+            dx.as_mut_ptr(),
+            dy.as_mut_ptr(),
+            dz.as_mut_ptr(),
+            idx.as_mut_ptr() as *mut i32,
+        );
+        let mut m = 0usize;
+        for &(a, b) in runs {
+            let (a, b) = (a as usize, b as usize);
+            assert!(a <= b && src.iter().all(|s| b + 32 <= s.len()));
+            let mut k = a;
+            // SAFETY: reads stay within b + 32 ≤ len (asserted); writes stay
+            // within m + (b − a) + 32 ≤ total + 32, the reserved capacity.
+            unsafe {
+                loop {
+                    for o in [0, 16] {
+                        let at = k + o;
+                        _mm512_storeu_ps(ox.add(m + o), _mm512_loadu_ps(src[0].as_ptr().add(at)));
+                        _mm512_storeu_ps(oy.add(m + o), _mm512_loadu_ps(src[1].as_ptr().add(at)));
+                        _mm512_storeu_ps(oz.add(m + o), _mm512_loadu_ps(src[2].as_ptr().add(at)));
+                        _mm512_storeu_epi32(
+                            oi.add(m + o),
+                            _mm512_add_epi32(_mm512_set1_epi32(at as i32), iota),
+                        );
+                    }
+                    let done = (b - k).min(32);
+                    m += done;
+                    k += done;
+                    if k >= b {
+                        break;
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(m, total);
+        // SAFETY: the first `total` elements were written above.
+        unsafe {
+            dx.set_len(total);
+            dy.set_len(total);
+            dz.set_len(total);
+            idx.set_len(total);
+        }
+        total
     }
 
     /// Kernel sums over the first `m` hits: returns (Σ V W, Σ V ∇W, Σ |V ∇W|²)
@@ -182,9 +249,26 @@ mod x86 {
     /// The CPU must support AVX-512F; `hits` must hold `m + 16` slots.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn kernel_sums(hits: &mut Hits, m: usize, c: SplineConsts) -> (f32, Vec3, f32) {
-        assert!(hits.gx.len() >= m + 16 && hits.gy.len() >= m + 16 && hits.gz.len() >= m + 16);
+    pub unsafe fn kernel_sums(
+        hits: &Hits,
+        m: usize,
+        c: SplineConsts,
+        mut out: Option<[&mut Vec<f32>; 3]>,
+    ) -> (f32, Vec3, f32) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
+        let store = out.is_some();
+        let end = |o: &mut Vec<f32>| {
+            o.reserve(m + 16);
+            o.as_mut_ptr().wrapping_add(o.len())
+        };
+        let (px, py, pz) = match out.as_mut() {
+            Some([ox, oy, oz]) => (end(ox), end(oy), end(oz)),
+            None => (
+                std::ptr::null_mut(),
+                std::ptr::null_mut(),
+                std::ptr::null_mut(),
+            ),
+        };
         let inv_h = _mm512_set1_ps(c.inv_h);
         let one = _mm512_set1_ps(1.0);
         let half = _mm512_set1_ps(0.5);
@@ -244,9 +328,11 @@ mod x86 {
                     _mm512_mul_ps(dy, gs),
                     _mm512_mul_ps(dz, gs),
                 );
-                _mm512_storeu_ps(hits.gx.as_mut_ptr().add(k), gx);
-                _mm512_storeu_ps(hits.gy.as_mut_ptr().add(k), gy);
-                _mm512_storeu_ps(hits.gz.as_mut_ptr().add(k), gz);
+                if store {
+                    _mm512_storeu_ps(px.add(k), gx);
+                    _mm512_storeu_ps(py.add(k), gy);
+                    _mm512_storeu_ps(pz.add(k), gz);
+                }
                 gx_acc = _mm512_add_ps(gx_acc, gx);
                 gy_acc = _mm512_add_ps(gy_acc, gy);
                 gz_acc = _mm512_add_ps(gz_acc, gz);
@@ -259,6 +345,12 @@ mod x86 {
                 );
             }
             k += 16;
+        }
+        if let Some(o) = out {
+            for o in o {
+                // SAFETY: m values were written into the reserved capacity.
+                unsafe { o.set_len(o.len() + m) };
+            }
         }
         (
             c.kv * _mm512_reduce_add_ps(w_acc),
@@ -379,8 +471,9 @@ mod x86 {
     }
 
     /// Over one particle's list: Σ_j V_j ∇W_ij (v_ij·x_ij)/(|x_ij|² + eps)
-    /// (the viscosity sum of `forces::integrate_forces`, before its factor)
-    /// and, if `kk` is not empty, Σ_j (k_i + k_j) V_j ∇W_ij (see [`pressure_sum`]).
+    /// (the viscosity sum of `forces::integrate_forces`, before its factor),
+    /// if `kk` is not empty, Σ_j (k_i + k_j) V_j ∇W_ij (see [`pressure_sum`]),
+    /// and Σ_j v_ij·V_j ∇W_ij (see [`density_rate`]).
     ///
     /// # Safety
     /// AVX-512F; every index of the list lies inside `x`, `v` and `kk`
@@ -397,7 +490,7 @@ mod x86 {
         vi: Vec3,
         ki: f32,
         eps: f32,
-    ) -> (Vec3, Vec3) {
+    ) -> (Vec3, Vec3, f32) {
         let n = p.len();
         let warm = !kk.is_empty();
         let (xx, xy, xz) = (
@@ -414,6 +507,7 @@ mod x86 {
         let z = _mm512_setzero_ps();
         let (mut ax, mut ay, mut az) = (z, z, z);
         let (mut px, mut py, mut pz) = (z, z, z);
+        let mut rate = z;
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
@@ -443,6 +537,18 @@ mod x86 {
                     ),
                     _mm512_mul_ps(_mm512_sub_ps(vz, uz), dz),
                 );
+                let (wx, wy, wz) = (
+                    _mm512_sub_ps(vx, ux),
+                    _mm512_sub_ps(vy, uy),
+                    _mm512_sub_ps(vz, uz),
+                );
+                rate = _mm512_add_ps(
+                    rate,
+                    _mm512_add_ps(
+                        _mm512_add_ps(_mm512_mul_ps(wx, gx), _mm512_mul_ps(wy, gy)),
+                        _mm512_mul_ps(wz, gz),
+                    ),
+                );
                 let f = _mm512_maskz_div_ps(lanes, vd, _mm512_add_ps(r2, veps));
                 ax = _mm512_add_ps(ax, _mm512_mul_ps(gx, f));
                 ay = _mm512_add_ps(ay, _mm512_mul_ps(gy, f));
@@ -464,35 +570,10 @@ mod x86 {
                 _mm512_reduce_add_ps(c),
             )
         };
-        (sum3(ax, ay, az), sum3(px, py, pz))
-    }
-
-    /// Appends `src` to `dst` with masked 16-lane moves: the runs copied
-    /// while building the lists are a few dozen elements, where a call to
-    /// `memcpy` costs more than the copy.
-    ///
-    /// # Safety
-    /// AVX-512F.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn append32<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
-        assert_eq!(std::mem::size_of::<T>(), 4);
-        let n = src.len();
-        dst.reserve(n);
-        let len = dst.len();
-        let (from, to) = (src.as_ptr() as *const f32, dst.as_mut_ptr() as *mut f32);
-        let mut k = 0;
-        while k < n {
-            let lanes = tail(n - k);
-            // SAFETY: masked lanes stay inside `src` and inside the reserved
-            // capacity of `dst`; T is a plain 4-byte value (f32 or u32).
-            unsafe {
-                let a = _mm512_maskz_loadu_ps(lanes, from.add(k));
-                _mm512_mask_storeu_ps(to.add(len + k), lanes, a);
-            }
-            k += 16;
-        }
-        // SAFETY: the n elements after `len` were written above.
-        unsafe { dst.set_len(len + n) };
+        (
+            sum3(ax, ay, az),
+            sum3(px, py, pz),
+            _mm512_reduce_add_ps(rate),
+        )
     }
 }

@@ -11,7 +11,7 @@ use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
     BoundarySet, CellIndex, Chunk, Grid, Local, WarmStart, build_lists, make_chunks, sort_by_cell,
 };
-use super::pressure::{Dfsph, SolveSettings, apply_pressure, wcsph_stiffness};
+use super::pressure::{Dfsph, SolveSettings, apply_pressure, divergence_rates, wcsph_stiffness};
 
 /// Pressure scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -342,37 +342,13 @@ impl Solver {
         stats.density_error = sum / n as f64;
         stats.density_error_max = max;
 
-        if divergence {
-            let s = self.dfsph.divergence(
-                &self.chunks,
-                &self.local,
-                &mut self.v,
-                &mut self.kv,
-                dt,
-                SolveSettings {
-                    warm_applied: true,
-                    ..solve(st.divergence_tolerance)
-                },
-            );
-            stats.divergence_iterations += s.iterations;
-        } else {
-            self.kv.iter_mut().for_each(|k| *k = 0.0);
-        }
-
-        lap(1, stats);
-        // Non-pressure forces.
+        // Non-pressure forces: their coefficients.
         let cohesion = &self.cohesion;
         let gamma = if inputs.surface_tension > 0.0 {
             cohesion_coefficient(inputs.surface_tension, st.rest_density, cohesion) as f32
         } else {
             0.0
         };
-        if gamma > 0.0 {
-            self.normals.resize(n, Vec3::ZERO);
-            normals(&self.chunks, self.kernel.h(), &mut self.normals);
-        } else {
-            self.normals.clear();
-        }
         self.ext.clear();
         if !external.is_empty() {
             let id = &self.id;
@@ -395,20 +371,60 @@ impl Solver {
             let w = solve(0.0).warm_start;
             self.kd.iter_mut().for_each(|k| *k *= w);
         }
-        integrate_forces(
-            &self.chunks,
-            &self.local,
-            &self.x,
-            &self.v,
-            &self.normals,
-            &self.ext,
-            cohesion,
-            &self.kernel,
-            &fs,
-            if fused_warm { &self.kd } else { &[] },
-            dt,
-            &mut self.tmp3,
-        );
+        let warm: &[f32] = if fused_warm { &self.kd } else { &[] };
+        // Surface normals (for surface tension) depend on the positions only:
+        // found before the divergence solve, whose last check may carry the
+        // forces' pass.
+        if gamma > 0.0 {
+            self.normals.resize(n, Vec3::ZERO);
+            normals(&self.chunks, self.kernel.h(), &mut self.normals);
+        } else {
+            self.normals.clear();
+        }
+        let (chunks, local, x, kernel) = (&self.chunks, &self.local, &self.x, &self.kernel);
+        let (normals_, ext) = (&self.normals, &self.ext);
+        let forces = |v: &[Vec3], out: &mut [Vec3], rates: Option<&mut [f32]>| {
+            integrate_forces(
+                chunks, local, x, v, normals_, ext, cohesion, kernel, &fs, warm, dt, out, rates,
+            )
+        };
+        // The forces' pass reads the velocities the divergence solve leaves:
+        // the solve's last check (a pass over the same lists) rides along
+        // with it. The forces are kept if the solve stops there; were they
+        // found at velocities the solve then changed, they are found again.
+        let mut forces_done = false;
+        if divergence {
+            let tmp3 = &mut self.tmp3;
+            let s = self.dfsph.divergence(
+                chunks,
+                local,
+                &mut self.v,
+                &mut self.kv,
+                dt,
+                SolveSettings {
+                    warm_applied: true,
+                    ..solve(st.divergence_tolerance)
+                },
+                |v, dk, last| {
+                    if last {
+                        forces_done = true;
+                        forces(v, tmp3, Some(dk))
+                    } else {
+                        forces_done = false;
+                        divergence_rates(chunks, local, v, dk, dt)
+                    }
+                },
+            );
+            stats.divergence_iterations += s.iterations;
+            // Stopped before any update: the forces are still to be found.
+            forces_done &= s.iterations > 0;
+        } else {
+            self.kv.iter_mut().for_each(|k| *k = 0.0);
+        }
+        lap(1, stats);
+        if !forces_done {
+            forces(&self.v, &mut self.tmp3, None);
+        }
         std::mem::swap(&mut self.v, &mut self.tmp3);
 
         lap(2, stats);

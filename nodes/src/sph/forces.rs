@@ -9,6 +9,9 @@ use super::neighbors::{Chunk, Local, split_mut};
 use super::pressure::divergence_increment;
 use super::simd;
 
+/// The viscosity's regularisation ε: |x_ij|² + ε h² in the denominator.
+pub const VISCOSITY_EPS: f32 = 0.01;
+
 /// Coefficients of the non-pressure forces.
 #[derive(Clone, Copy, Debug)]
 pub struct ForceSettings {
@@ -88,7 +91,7 @@ pub fn integrate_forces(
         Some(r) => split_mut(chunks, r).into_iter().map(Some).collect(),
         None => (0..chunks.len()).map(|_| None).collect(),
     };
-    let eps = 0.01 * s.h * s.h;
+    let eps = VISCOSITY_EPS * s.h * s.h;
     let visc = 10.0 * s.viscosity;
     let mass = s.rest_density * s.volume;
     let tension = s.gamma > 0.0 && !normals.is_empty();
@@ -107,9 +110,7 @@ pub fn integrate_forces(
             if avx512 {
                 // SAFETY: AVX-512F checked; list indices are particles of x, v and warm.
                 return unsafe {
-                    viscosity_chunk_avx512(
-                        ch, local, x, v, external, s, warm, eps, visc, dt, out, rout,
-                    )
+                    viscosity_chunk_avx512(ch, local, v, external, s, warm, visc, dt, out, rout)
                 };
             }
             let _ = avx512;
@@ -176,23 +177,20 @@ pub fn integrate_forces(
 
 /// The chunk loop of [`integrate_forces`] for viscosity without surface
 /// tension or XSPH, compiled for AVX-512 as a whole (same terms as the
-/// scalar loop).
+/// scalar loop, the viscosity's through the lists' `cv`: no x_j).
 ///
 /// # Safety
-/// AVX-512F; the chunk's list indices lie inside `x`, `v` (same length) and
-/// `warm` (unless empty).
+/// AVX-512F; the chunk's list indices lie inside `v` and `warm` (unless empty).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn viscosity_chunk_avx512(
     ch: &Chunk,
     local: &[Local],
-    x: &[Vec3],
     v: &[Vec3],
     external: &[Vec3],
     s: &ForceSettings,
     warm: &[f32],
-    eps: f32,
     visc: f32,
     dt: f32,
     out: &mut [Vec3],
@@ -201,14 +199,14 @@ unsafe fn viscosity_chunk_avx512(
     let inv_dt = 1.0 / dt;
     let mut residual = 0.0;
     for i in ch.begin..ch.end {
-        let (xi, vi) = (x[i], v[i]);
+        let vi = v[i];
         let mut a = s.gravity;
         if let Some(e) = external.get(i) {
             a += *e;
         }
         let ki = warm.get(i).copied().unwrap_or(0.0);
         // SAFETY: forwarded from the caller.
-        let (av, ap, rate) = unsafe { simd::viscosity_sum(ch.of(i), x, v, warm, xi, vi, ki, eps) };
+        let (av, ap, rate) = unsafe { simd::viscosity_sum(ch.of(i), v, warm, vi, ki) };
         a += av * visc;
         if !warm.is_empty() {
             a -= ap + local[i].grad_b * (2.0 * ki);
@@ -334,5 +332,51 @@ mod tests {
         );
         assert_eq!(none, 0.0);
         assert_eq!(out, out2);
+
+        // The viscosity (through the lists' c_ij on the vector path) against
+        // its formula from positions, in f64: 2(d+2)ν Σ_j V_j ∇W_ij (v_ij·x_ij)/(|x_ij|² + εh²).
+        let s = ForceSettings {
+            viscosity: 1e-2,
+            gravity: Vec3::ZERO,
+            ..s
+        };
+        integrate_forces(
+            &chunks,
+            &local,
+            &x,
+            &v,
+            &[],
+            &[],
+            &cohesion,
+            &kernel,
+            &s,
+            &[],
+            dt,
+            &mut out,
+            None,
+        );
+        let eps = (VISCOSITY_EPS * 0.1 * 0.1) as f64;
+        let (mut worst, mut scale) = (0.0f64, 0.0f64);
+        for ch in &chunks {
+            for i in ch.begin..ch.end {
+                let p = ch.of(i);
+                let mut a = glam::DVec3::ZERO;
+                for k in 0..p.len() {
+                    let (j, g) = p.get(k);
+                    let d = (x[i] - x[j]).as_dvec3();
+                    let vij = (v[i] - v[j]).as_dvec3();
+                    a += g.as_dvec3() * (vij.dot(d) / (d.length_squared() + eps));
+                }
+                let want = a * (10.0 * s.viscosity as f64) * dt as f64;
+                let got = (out[i] - v[i]).as_dvec3();
+                worst = worst.max((got - want).length());
+                scale = scale.max(want.length());
+            }
+        }
+        assert!(scale > 1e-4, "viscous change {scale} m/s");
+        assert!(
+            worst < 1e-4 * scale,
+            "viscosity off by {worst} m/s of {scale}"
+        );
     }
 }

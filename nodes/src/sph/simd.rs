@@ -60,6 +60,8 @@ pub struct SplineConsts {
     pub lv: f32,
     /// r below which 1/r is taken as 0 (coincident particles), m.
     pub r_min: f32,
+    /// The viscosity's ε h², m² (see `Chunk::cv`).
+    pub eps: f32,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -253,7 +255,7 @@ mod x86 {
         hits: &Hits,
         m: usize,
         c: SplineConsts,
-        mut out: Option<[&mut Vec<f32>; 3]>,
+        mut out: Option<[&mut Vec<f32>; 4]>,
     ) -> (f32, Vec3, f32) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
         let store = out.is_some();
@@ -261,14 +263,12 @@ mod x86 {
             o.reserve(m + 16);
             o.as_mut_ptr().wrapping_add(o.len())
         };
-        let (px, py, pz) = match out.as_mut() {
-            Some([ox, oy, oz]) => (end(ox), end(oy), end(oz)),
-            None => (
-                std::ptr::null_mut(),
-                std::ptr::null_mut(),
-                std::ptr::null_mut(),
-            ),
+        let null = std::ptr::null_mut;
+        let (px, py, pz, pc) = match out.as_mut() {
+            Some([ox, oy, oz, oc]) => (end(ox), end(oy), end(oz), end(oc)),
+            None => (null(), null(), null(), null()),
         };
+        let eps = _mm512_set1_ps(c.eps);
         let inv_h = _mm512_set1_ps(c.inv_h);
         let one = _mm512_set1_ps(1.0);
         let half = _mm512_set1_ps(0.5);
@@ -332,6 +332,11 @@ mod x86 {
                     _mm512_storeu_ps(px.add(k), gx);
                     _mm512_storeu_ps(py.add(k), gy);
                     _mm512_storeu_ps(pz.add(k), gz);
+                    // c = 1/(s (r² + ε h²)), 0 where s = 0 (see `Chunk::cv`).
+                    let s_ok = _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(gs, _mm512_setzero_ps()) & lanes;
+                    let cv =
+                        _mm512_maskz_div_ps(s_ok, one, _mm512_mul_ps(gs, _mm512_add_ps(r2, eps)));
+                    _mm512_storeu_ps(pc.add(k), cv);
                 }
                 gx_acc = _mm512_add_ps(gx_acc, gx);
                 gy_acc = _mm512_add_ps(gy_acc, gy);
@@ -470,8 +475,9 @@ mod x86 {
         )
     }
 
-    /// Over one particle's list: Σ_j V_j ∇W_ij (v_ij·x_ij)/(|x_ij|² + eps)
-    /// (the viscosity sum of `forces::integrate_forces`, before its factor),
+    /// Over one particle's list: Σ_j V_j ∇W_ij (v_ij·x_ij)/(|x_ij|² + εh²)
+    /// (the viscosity sum of `forces::integrate_forces`, before its factor,
+    /// as (v_ij·V_j ∇W_ij) c_ij with the list's `cv`: no gather of x_j),
     /// if `kk` is not empty, Σ_j (k_i + k_j) V_j ∇W_ij (see [`pressure_sum`]),
     /// and Σ_j v_ij·V_j ∇W_ij (see [`density_rate`]).
     ///
@@ -483,27 +489,20 @@ mod x86 {
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn viscosity_sum(
         p: Pairs<'_>,
-        x: &[Vec3],
         v: &[Vec3],
         kk: &[f32],
-        xi: Vec3,
         vi: Vec3,
         ki: f32,
-        eps: f32,
     ) -> (Vec3, Vec3, f32) {
         let n = p.len();
+        assert!(p.cv.len() == n);
         let warm = !kk.is_empty();
-        let (xx, xy, xz) = (
-            _mm512_set1_ps(xi.x),
-            _mm512_set1_ps(xi.y),
-            _mm512_set1_ps(xi.z),
-        );
         let (vx, vy, vz) = (
             _mm512_set1_ps(vi.x),
             _mm512_set1_ps(vi.y),
             _mm512_set1_ps(vi.z),
         );
-        let (veps, vki) = (_mm512_set1_ps(eps), _mm512_set1_ps(ki));
+        let vki = _mm512_set1_ps(ki);
         let z = _mm512_setzero_ps();
         let (mut ax, mut ay, mut az) = (z, z, z);
         let (mut px, mut py, mut pz) = (z, z, z);
@@ -516,40 +515,22 @@ mod x86 {
             unsafe {
                 let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
                 let j3 = _mm512_add_epi32(j, _mm512_add_epi32(j, j));
-                let (qx, qy, qz) = gather3(x, j3, lanes);
                 let (ux, uy, uz) = gather3(v, j3, lanes);
                 let gx = _mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k));
                 let gy = _mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k));
                 let gz = _mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k));
-                let (dx, dy, dz) = (
-                    _mm512_sub_ps(xx, qx),
-                    _mm512_sub_ps(xy, qy),
-                    _mm512_sub_ps(xz, qz),
-                );
-                let r2 = _mm512_add_ps(
-                    _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
-                    _mm512_mul_ps(dz, dz),
-                );
-                let vd = _mm512_add_ps(
+                let c = _mm512_maskz_loadu_ps(lanes, p.cv.as_ptr().add(k));
+                // v_ij·V_j ∇W_ij: the density rate's term, and times c_ij
+                // the viscosity's (v_ij·x_ij)/(|x_ij|² + εh²).
+                let vg = _mm512_add_ps(
                     _mm512_add_ps(
-                        _mm512_mul_ps(_mm512_sub_ps(vx, ux), dx),
-                        _mm512_mul_ps(_mm512_sub_ps(vy, uy), dy),
+                        _mm512_mul_ps(_mm512_sub_ps(vx, ux), gx),
+                        _mm512_mul_ps(_mm512_sub_ps(vy, uy), gy),
                     ),
-                    _mm512_mul_ps(_mm512_sub_ps(vz, uz), dz),
+                    _mm512_mul_ps(_mm512_sub_ps(vz, uz), gz),
                 );
-                let (wx, wy, wz) = (
-                    _mm512_sub_ps(vx, ux),
-                    _mm512_sub_ps(vy, uy),
-                    _mm512_sub_ps(vz, uz),
-                );
-                rate = _mm512_add_ps(
-                    rate,
-                    _mm512_add_ps(
-                        _mm512_add_ps(_mm512_mul_ps(wx, gx), _mm512_mul_ps(wy, gy)),
-                        _mm512_mul_ps(wz, gz),
-                    ),
-                );
-                let f = _mm512_maskz_div_ps(lanes, vd, _mm512_add_ps(r2, veps));
+                rate = _mm512_add_ps(rate, vg);
+                let f = _mm512_mul_ps(vg, c);
                 ax = _mm512_add_ps(ax, _mm512_mul_ps(gx, f));
                 ay = _mm512_add_ps(ay, _mm512_mul_ps(gy, f));
                 az = _mm512_add_ps(az, _mm512_mul_ps(gz, f));

@@ -368,7 +368,10 @@ mod x86 {
         )
     }
 
-    /// Gathers component `c` (0, 1, 2) of the `Vec3`s at `idx` (already × 3).
+    /// Gathers the `Vec3`s at `idx3` (indices already × 3) as three vectors
+    /// of components: x and y together as 64-bit elements (two 8-lane
+    /// gathers, then a de-interleave), z alone: 32 element loads instead of
+    /// 48, and the passes that gather velocities wait on their loads.
     ///
     /// # Safety
     /// Every lane of `mask` must index inside `base`.
@@ -377,11 +380,28 @@ mod x86 {
     unsafe fn gather3(base: &[Vec3], idx3: __m512i, mask: __mmask16) -> (__m512, __m512, __m512) {
         let p = base.as_ptr() as *const f32;
         let z = _mm512_setzero_ps();
-        // SAFETY: the caller guarantees the indices; Vec3 is three packed f32.
+        let zd = _mm512_setzero_pd();
+        // SAFETY: the caller guarantees the indices; Vec3 is three packed f32,
+        // so (x, y) are 8 bytes at byte offset 4 × idx3 (gathers need no alignment).
         unsafe {
+            let lo = _mm512_mask_i32gather_pd::<4>(
+                zd,
+                mask as __mmask8,
+                _mm512_castsi512_si256(idx3),
+                p as *const f64,
+            );
+            let hi = _mm512_mask_i32gather_pd::<4>(
+                zd,
+                (mask >> 8) as __mmask8,
+                _mm512_extracti64x4_epi64::<1>(idx3),
+                p as *const f64,
+            );
+            let (lo, hi) = (_mm512_castpd_ps(lo), _mm512_castpd_ps(hi));
+            let even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+            let odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
             (
-                _mm512_mask_i32gather_ps::<4>(z, mask, idx3, p),
-                _mm512_mask_i32gather_ps::<4>(z, mask, idx3, p.add(1)),
+                _mm512_permutex2var_ps(lo, even, hi),
+                _mm512_permutex2var_ps(lo, odd, hi),
                 _mm512_mask_i32gather_ps::<4>(z, mask, idx3, p.add(2)),
             )
         }

@@ -227,7 +227,7 @@ mod tests {
     use glam::DVec3;
 
     use super::super::neighbors::{
-        BoundarySet, CellIndex, Grid, build_lists, make_chunks, sort_by_cell,
+        BoundarySet, CellIndex, Grid, Soa, build_lists, make_chunks, sort_by_cell,
     };
     use super::super::pressure::divergence_rates;
     use super::*;
@@ -270,6 +270,7 @@ mod tests {
             &grid,
             &cells,
             &x,
+            &Soa::new(&x),
             &boundary,
             &kernel,
             volume,

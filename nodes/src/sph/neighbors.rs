@@ -293,6 +293,13 @@ impl Soa {
 
     /// Readable elements past the last point.
     pub const PAD: usize = 32;
+
+    /// Makes room for `n` points plus the padding (contents unspecified).
+    pub fn resize(&mut self, n: usize) {
+        for v in [&mut self.x, &mut self.y, &mut self.z] {
+            v.resize(n + Self::PAD, 0.0);
+        }
+    }
 }
 
 /// Static boundary particles, sorted into the same grid once.
@@ -492,12 +499,14 @@ pub struct WarmStart<'a> {
 
 /// Builds every chunk's neighbour list and each particle's density, boundary
 /// gradient and DFSPH factor (one pass over the particle pairs), and applies
-/// `warm` if given.
+/// `warm` if given. `xs` holds the positions `x` again as padded struct of
+/// arrays ([`Soa::new`], [`Soa::resize`]).
 #[allow(clippy::too_many_arguments)]
 pub fn build_lists(
     grid: &Grid,
     cells: &CellIndex,
     x: &[Vec3],
+    xs: &Soa,
     boundary: &BoundarySet,
     kernel: &CubicSpline,
     volume: f32,
@@ -526,13 +535,15 @@ pub fn build_lists(
         eps: VISCOSITY_EPS * h * h,
     };
     let (cf, cw) = (consts(volume), consts(boundary.volume));
-    // Candidates are gathered cell by cell as runs of these.
-    let xs = Soa::new(x);
+    // Candidates are gathered cell by cell as runs of `xs`.
+    assert!(
+        xs.x.len() >= x.len() + Soa::PAD && xs.y.len() == xs.x.len() && xs.z.len() == xs.x.len()
+    );
     let cx = BuildCx {
         grid,
         cells,
         x,
-        xs: &xs,
+        xs,
         boundary,
         kernel,
         volume,
@@ -798,6 +809,7 @@ mod tests {
             &grid,
             &cells,
             &xs,
+            &Soa::new(&xs),
             &boundary,
             &k,
             1.0,

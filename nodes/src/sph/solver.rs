@@ -9,7 +9,8 @@ use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
-    BoundarySet, CellIndex, Chunk, Grid, Local, WarmStart, build_lists, make_chunks, sort_by_cell,
+    BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, make_chunks,
+    sort_by_cell,
 };
 use super::pressure::{Dfsph, SolveSettings, apply_pressure, divergence_rates, wcsph_stiffness};
 
@@ -130,7 +131,11 @@ pub struct Solver {
     normals: Vec<Vec3>,
     ext: Vec<Vec3>,
     tmp3: Vec<Vec3>,
+    tmp3b: Vec<Vec3>,
     tmp1: Vec<f32>,
+    tmp1b: Vec<f32>,
+    /// The sorted positions as struct of arrays (candidate gathering).
+    xs: Soa,
     tmpu: Vec<u32>,
     dfsph: Dfsph,
     last_vmax: f64,
@@ -190,7 +195,10 @@ impl Solver {
             normals: vec![],
             ext: vec![],
             tmp3: vec![],
+            tmp3b: vec![],
             tmp1: vec![],
+            tmp1b: vec![],
+            xs: Soa::default(),
             tmpu: vec![],
             dfsph: Dfsph::default(),
             last_vmax: 0.0,
@@ -228,18 +236,14 @@ impl Solver {
             &mut self.cells,
             &mut self.perm,
         );
-        let perm = &self.perm;
-        permute(&mut self.x, perm, &mut self.tmp3);
-        permute(&mut self.v, perm, &mut self.tmp3);
-        permute(&mut self.kd, perm, &mut self.tmp1);
-        permute(&mut self.kv, perm, &mut self.tmp1);
-        permute(&mut self.id, perm, &mut self.tmpu);
+        self.permute();
         make_chunks(&self.cells, &mut self.chunks);
         self.local.resize(self.x.len(), Local::default());
         build_lists(
             &self.grid,
             &self.cells,
             &self.x,
+            &self.xs,
             &self.boundary,
             &self.kernel,
             self.volume as f32,
@@ -254,6 +258,49 @@ impl Solver {
                 }
             }),
         );
+    }
+
+    /// Reorders the state into the sorted order `perm` (slot i takes old
+    /// element perm[i]) and fills the positions' struct-of-arrays copy, in
+    /// one parallel pass (one wake-up of the pool instead of eight, and no
+    /// buffers allocated per substep).
+    fn permute(&mut self) {
+        let n = self.x.len();
+        self.tmp3.resize(n, Vec3::ZERO);
+        self.tmp3b.resize(n, Vec3::ZERO);
+        self.tmp1.resize(n, 0.0);
+        self.tmp1b.resize(n, 0.0);
+        self.tmpu.resize(n, 0);
+        self.xs.resize(n);
+        const C: usize = 4096;
+        let (x, v, kd, kv, id, perm) = (&self.x, &self.v, &self.kd, &self.kv, &self.id, &self.perm);
+        let xs = &mut self.xs;
+        self.tmp3
+            .par_chunks_mut(C)
+            .zip(self.tmp3b.par_chunks_mut(C))
+            .zip(self.tmp1.par_chunks_mut(C))
+            .zip(self.tmp1b.par_chunks_mut(C))
+            .zip(self.tmpu.par_chunks_mut(C))
+            .zip(xs.x[..n].par_chunks_mut(C))
+            .zip(xs.y[..n].par_chunks_mut(C))
+            .zip(xs.z[..n].par_chunks_mut(C))
+            .enumerate()
+            .for_each(|(c, (((((((px, pv), pkd), pkv), pid), sx), sy), sz))| {
+                for k in 0..px.len() {
+                    let p = perm[c * C + k] as usize;
+                    px[k] = x[p];
+                    pv[k] = v[p];
+                    pkd[k] = kd[p];
+                    pkv[k] = kv[p];
+                    pid[k] = id[p];
+                    (sx[k], sy[k], sz[k]) = (x[p].x, x[p].y, x[p].z);
+                }
+            });
+        std::mem::swap(&mut self.x, &mut self.tmp3);
+        std::mem::swap(&mut self.v, &mut self.tmp3b);
+        std::mem::swap(&mut self.kd, &mut self.tmp1);
+        std::mem::swap(&mut self.kv, &mut self.tmp1b);
+        std::mem::swap(&mut self.id, &mut self.tmpu);
     }
 
     /// Advances by `dt` in CFL-limited substeps. `external` is an
@@ -511,11 +558,4 @@ impl Solver {
             (self.kd[i] + self.kv[i]) * r * r * rho0
         }));
     }
-}
-
-/// Reorders `data` so that slot i holds old element `perm[i]`.
-fn permute<T: Copy + Send + Sync + Default>(data: &mut Vec<T>, perm: &[u32], tmp: &mut Vec<T>) {
-    tmp.clear();
-    tmp.par_extend(perm.par_iter().map(|&p| data[p as usize]));
-    std::mem::swap(data, tmp);
 }

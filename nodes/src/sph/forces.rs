@@ -296,41 +296,30 @@ mod tests {
         let mut out = vec![Vec3::ZERO; x.len()];
         let mut dk_fused = vec![0.0; x.len()];
         let cohesion = Cohesion::new(0.1);
-        let err_fused = integrate_forces(
-            &chunks,
-            &local,
-            &x,
-            &v,
-            &[],
-            &[],
-            &cohesion,
-            &kernel,
-            &s,
-            &[],
-            dt,
-            &mut out,
-            Some(&mut dk_fused),
-        );
+        let pass = |s: &ForceSettings, out: &mut [Vec3], rates: Option<&mut [f32]>| {
+            integrate_forces(
+                &chunks,
+                &local,
+                &x,
+                &v,
+                &[],
+                &[],
+                &cohesion,
+                &kernel,
+                s,
+                &[],
+                dt,
+                out,
+                rates,
+            )
+        };
+        let err_fused = pass(&s, &mut out, Some(&mut dk_fused));
         assert!(err_pass > 0.0 && dk_pass.iter().filter(|&&d| d > 0.0).count() > 100);
         assert_eq!(err_fused, err_pass);
         assert_eq!(dk_fused, dk_pass);
         // Without the check the pass reports no residual and leaves forces alike.
         let mut out2 = vec![Vec3::ZERO; x.len()];
-        let none = integrate_forces(
-            &chunks,
-            &local,
-            &x,
-            &v,
-            &[],
-            &[],
-            &cohesion,
-            &kernel,
-            &s,
-            &[],
-            dt,
-            &mut out2,
-            None,
-        );
+        let none = pass(&s, &mut out2, None);
         assert_eq!(none, 0.0);
         assert_eq!(out, out2);
 
@@ -341,21 +330,7 @@ mod tests {
             gravity: Vec3::ZERO,
             ..s
         };
-        integrate_forces(
-            &chunks,
-            &local,
-            &x,
-            &v,
-            &[],
-            &[],
-            &cohesion,
-            &kernel,
-            &s,
-            &[],
-            dt,
-            &mut out,
-            None,
-        );
+        pass(&s, &mut out, None);
         let eps = (VISCOSITY_EPS * 0.1 * 0.1) as f64;
         let (mut worst, mut scale) = (0.0f64, 0.0f64);
         for ch in &chunks {

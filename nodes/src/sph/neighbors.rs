@@ -394,6 +394,29 @@ impl Candidates {
         self.z.extend_from_slice(&soa.z[range.clone()]);
         self.idx.extend(range.start as u32..range.end as u32);
     }
+    /// Keeps the candidates within √h2 of the box `lo..hi` (see
+    /// [`simd::cull_to_box`]).
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn cull_avx512(&mut self, lo: Vec3, hi: Vec3, h2: f32) {
+        // SAFETY: AVX-512F as the caller promises; the gather left 32 slots
+        // of spare capacity.
+        unsafe {
+            simd::cull_to_box(
+                &mut self.x,
+                &mut self.y,
+                &mut self.z,
+                &mut self.idx,
+                lo,
+                hi,
+                h2,
+            )
+        };
+    }
     /// Replaces the candidates by the points `runs` of `soa` (see
     /// [`simd::gather_runs`]).
     ///
@@ -669,6 +692,14 @@ fn build_chunk(
             unsafe {
                 fc.gather_avx512(xs, &fruns);
                 bc.gather_avx512(&boundary.soa, &bruns);
+                // Only candidates within h of the cell's particles' bounding
+                // box can be neighbours of any of them: about a third of
+                // the 27 cells' worth where the particles sit as a lattice.
+                let (lo, hi) = x[p0..p1]
+                    .iter()
+                    .fold((x[p0], x[p0]), |(l, h), p| (l.min(*p), h.max(*p)));
+                fc.cull_avx512(lo, hi, h2);
+                bc.cull_avx512(lo, hi, h2);
             }
         } else {
             for_runs(&around, &cells.start, |r| fc.extend(xs, r));

@@ -172,6 +172,91 @@ mod x86 {
         m
     }
 
+    /// Keeps (in place, in order) the candidates `x`, `y`, `z`, `idx` closer
+    /// than √h2 to the box `lo..hi`: those farther from the box than h are
+    /// farther than h from every point in it. The distance is taken per axis
+    /// with the filter's operations and order, and rounding is monotone, so
+    /// no candidate that [`select`] would keep for a point of the box is
+    /// dropped: the lists come out the same.
+    ///
+    /// # Safety
+    /// AVX-512F.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn cull_to_box(
+        x: &mut Vec<f32>,
+        y: &mut Vec<f32>,
+        z: &mut Vec<f32>,
+        idx: &mut Vec<u32>,
+        lo: Vec3,
+        hi: Vec3,
+        h2: f32,
+    ) {
+        let n = x.len();
+        assert!(y.len() == n && z.len() == n && idx.len() == n);
+        for c in [x.capacity(), y.capacity(), z.capacity(), idx.capacity()] {
+            assert!(c >= n + 16);
+        }
+        let zero = _mm512_setzero_ps();
+        let (lx, ly, lz) = (
+            _mm512_set1_ps(lo.x),
+            _mm512_set1_ps(lo.y),
+            _mm512_set1_ps(lo.z),
+        );
+        let (hx, hy, hz) = (
+            _mm512_set1_ps(hi.x),
+            _mm512_set1_ps(hi.y),
+            _mm512_set1_ps(hi.z),
+        );
+        let vh2 = _mm512_set1_ps(h2);
+        // Per axis: how far the candidate lies outside the box (≥ 0).
+        let out = |c: __m512, l: __m512, h: __m512| {
+            _mm512_max_ps(
+                _mm512_max_ps(_mm512_sub_ps(l, c), _mm512_sub_ps(c, h)),
+                zero,
+            )
+        };
+        let (px, py, pz, pi) = (
+            x.as_mut_ptr(),
+            y.as_mut_ptr(),
+            z.as_mut_ptr(),
+            idx.as_mut_ptr() as *mut i32,
+        );
+        let mut m = 0usize;
+        let mut k = 0usize;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads of lanes k..n; the whole-vector stores write
+            // m..m + 16 with m ≤ k: elements already read, or spare capacity
+            // (≥ n + 16, asserted).
+            unsafe {
+                let cx = _mm512_maskz_loadu_ps(lanes, px.add(k));
+                let cy = _mm512_maskz_loadu_ps(lanes, py.add(k));
+                let cz = _mm512_maskz_loadu_ps(lanes, pz.add(k));
+                let ci = _mm512_maskz_loadu_epi32(lanes, pi.add(k));
+                let (dx, dy, dz) = (out(cx, lx, hx), out(cy, ly, hy), out(cz, lz, hz));
+                let d2 = _mm512_add_ps(
+                    _mm512_add_ps(_mm512_mul_ps(dx, dx), _mm512_mul_ps(dy, dy)),
+                    _mm512_mul_ps(dz, dz),
+                );
+                let mask = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(d2, vh2) & lanes;
+                _mm512_storeu_ps(px.add(m), _mm512_maskz_compress_ps(mask, cx));
+                _mm512_storeu_ps(py.add(m), _mm512_maskz_compress_ps(mask, cy));
+                _mm512_storeu_ps(pz.add(m), _mm512_maskz_compress_ps(mask, cz));
+                _mm512_storeu_epi32(pi.add(m), _mm512_maskz_compress_epi32(mask, ci));
+                m += mask.count_ones() as usize;
+            }
+            k += 16;
+        }
+        // SAFETY: m ≤ n, all written.
+        unsafe {
+            x.set_len(m);
+            y.set_len(m);
+            z.set_len(m);
+            idx.set_len(m);
+        }
+    }
+
     /// Appends the candidates `runs` (index ranges) of the arrays `src`
     /// (x, y, z) to `dst` and their indices to `idx`, two whole 16-lane
     /// blocks per run and more only for longer runs: the runs are about a

@@ -227,7 +227,7 @@ mod tests {
     use glam::DVec3;
 
     use super::super::neighbors::{
-        BoundarySet, CellIndex, Grid, Soa, build_lists, make_chunks, sort_by_cell,
+        Around, BoundarySet, CellIndex, Grid, Soa, build_lists, make_chunks, sort_by_cell,
     };
     use super::super::pressure::divergence_rates;
     use super::*;
@@ -266,8 +266,10 @@ mod tests {
         let mut local = vec![Local::default(); x.len()];
         let kernel = CubicSpline::new(0.1);
         let volume = 1.25e-4;
+        let mut around = Around::default();
+        around.update(&grid, &cells, &boundary);
         build_lists(
-            &grid,
+            &around,
             &cells,
             &x,
             &Soa::new(&x),

@@ -526,7 +526,7 @@ pub struct WarmStart<'a> {
 /// arrays ([`Soa::new`], [`Soa::resize`]).
 #[allow(clippy::too_many_arguments)]
 pub fn build_lists(
-    grid: &Grid,
+    around: &Around,
     cells: &CellIndex,
     x: &[Vec3],
     xs: &Soa,
@@ -563,7 +563,7 @@ pub fn build_lists(
         xs.x.len() >= x.len() + Soa::PAD && xs.y.len() == xs.x.len() && xs.z.len() == xs.x.len()
     );
     let cx = BuildCx {
-        grid,
+        around,
         cells,
         x,
         xs,
@@ -594,7 +594,7 @@ pub fn build_lists(
 /// What [`build_chunk`] reads besides its chunk.
 #[derive(Clone, Copy)]
 struct BuildCx<'a> {
-    grid: &'a Grid,
+    around: &'a Around,
     cells: &'a CellIndex,
     x: &'a [Vec3],
     xs: &'a Soa,
@@ -608,27 +608,106 @@ struct BuildCx<'a> {
     dt: f32,
 }
 
-/// Calls `f` with the particle ranges of the cells `ranks` (ascending),
-/// joining ranges that follow each other; empty ranges are skipped.
+/// Calls `f` with the ranges `ranges` (ascending, each starting at or after
+/// the end of the one before), joining ranges that follow each other;
+/// empty ranges are skipped.
 #[inline(always)]
-fn for_runs(ranks: &[u32], start: &[u32], mut f: impl FnMut(std::ops::Range<usize>)) {
-    let mut run = 0..0;
-    for &r in ranks {
-        let (a, b) = (start[r as usize] as usize, start[r as usize + 1] as usize);
+fn join_ranges(ranges: impl Iterator<Item = (u32, u32)>, mut f: impl FnMut(u32, u32)) {
+    let mut run = (0, 0);
+    for (a, b) in ranges {
         if a == b {
             continue;
         }
-        if a == run.end {
-            run.end = b;
+        if a == run.1 {
+            run.1 = b;
         } else {
-            if !run.is_empty() {
-                f(run);
+            if run.0 != run.1 {
+                f(run.0, run.1);
             }
-            run = a..b;
+            run = (a, b);
         }
     }
-    if !run.is_empty() {
-        f(run);
+    if run.0 != run.1 {
+        f(run.0, run.1);
+    }
+}
+
+/// The neighbourhood of each cell as the list build reads it: the runs of
+/// consecutive ranks among its (up to) 27 cells, ascending (ranks that
+/// follow each other are particle ranges that follow each other: about
+/// 12 runs per cell, where z-order keeps about half of the 27 together),
+/// and the wall particle ranges of those cells, joined. An entry is found
+/// the first time its cell holds fluid and then kept, as the grid and the
+/// walls never change: no sort of 27 ranks per cell and substep (that and
+/// reading 2 × 27 cell starts were 8 % of a dam-break step).
+#[derive(Default)]
+pub struct Around {
+    /// Cell rank → 1 + index of its entry in `heads` (0: not found yet).
+    at: Vec<u32>,
+    /// Per entry: its first range in `runs`, its number of rank runs, then
+    /// of wall ranges.
+    heads: Vec<(u32, u16, u16)>,
+    /// Rank runs `a..b` and wall particle ranges `a..b`.
+    runs: Vec<(u32, u32)>,
+}
+
+impl Around {
+    /// Ranges kept at most (8 bytes each): past this, the entries are
+    /// dropped and found again for the cells that hold fluid now.
+    const MAX_RUNS: usize = 1 << 24;
+
+    /// Finds the entries of the cells of `cells` that hold particles and
+    /// have none yet (`grid` and `boundary` must stay the same between calls).
+    pub fn update(&mut self, grid: &Grid, cells: &CellIndex, boundary: &BoundarySet) {
+        let nc = grid.cells();
+        assert_eq!(cells.start.len(), nc + 1);
+        if self.at.len() != nc || self.runs.len() > Self::MAX_RUNS {
+            self.at.clear();
+            self.at.resize(nc, 0);
+            self.heads.clear();
+            self.runs.clear();
+        }
+        let mut ranks = Vec::with_capacity(27);
+        for c in 0..nc {
+            if cells.start[c] == cells.start[c + 1] || self.at[c] != 0 {
+                continue;
+            }
+            grid.around(c as u32, &mut ranks);
+            ranks.sort_unstable();
+            let first = self.runs.len();
+            for &r in &ranks {
+                let n = self.runs.len();
+                if n > first && self.runs[n - 1].1 == r {
+                    self.runs[n - 1].1 = r + 1;
+                } else {
+                    self.runs.push((r, r + 1));
+                }
+            }
+            let nf = self.runs.len() - first;
+            let wall = &boundary.cells.start;
+            join_ranges(
+                ranks
+                    .iter()
+                    .map(|&r| (wall[r as usize], wall[r as usize + 1])),
+                |a, b| self.runs.push((a, b)),
+            );
+            let nb = self.runs.len() - first - nf;
+            self.heads.push((first as u32, nf as u16, nb as u16));
+            self.at[c] = self.heads.len() as u32;
+        }
+    }
+
+    /// The rank runs and wall ranges around cell `c` (found by [`Around::update`]).
+    #[inline(always)]
+    fn of(&self, c: u32) -> (&[(u32, u32)], &[(u32, u32)]) {
+        let e = self.at[c as usize];
+        assert!(
+            e != 0,
+            "cell {c} has no neighbourhood: Around::update first"
+        );
+        let (first, nf, nb) = self.heads[e as usize - 1];
+        let (f, m) = (first as usize, first as usize + nf as usize);
+        (&self.runs[f..m], &self.runs[m..m + nb as usize])
     }
 }
 
@@ -642,7 +721,7 @@ fn build_chunk(
     avx512: bool,
 ) {
     let BuildCx {
-        grid,
+        around,
         cells,
         x,
         xs,
@@ -655,14 +734,12 @@ fn build_chunk(
         kw,
         dt,
     } = *cx;
-    let cb = &boundary.cells;
     ch.clear();
     ch.offsets.push(0);
-    let mut around = Vec::with_capacity(27);
     let mut fc = Candidates::default();
     let mut bc = Candidates::default();
     let mut hits = simd::Hits::default();
-    let (mut fruns, mut bruns) = (Vec::with_capacity(27), Vec::with_capacity(27));
+    let mut fruns = Vec::with_capacity(27);
     for c in ch.cell_begin..ch.cell_end {
         let (p0, p1) = (
             cells.start[c as usize] as usize,
@@ -671,27 +748,23 @@ fn build_chunk(
         if p0 == p1 {
             continue;
         }
-        grid.around(c, &mut around);
-        // Ranks ascending are particle ranges ascending: runs of cells that
-        // follow each other in memory (z-order keeps about half of the 27
-        // together, empty cells in between join too) are copied as one.
-        around.sort_unstable();
+        let (ranks, bruns) = around.of(c);
+        // Runs of ranks are particle ranges; those that follow each other
+        // in memory (empty cells in between join too) are copied as one.
+        let start = &cells.start;
+        let ranges = ranks
+            .iter()
+            .map(|&(a, b)| (start[a as usize], start[b as usize]));
         fc.clear();
         bc.clear();
         fruns.clear();
-        bruns.clear();
         if avx512 {
-            for_runs(&around, &cells.start, |r| {
-                fruns.push((r.start as u32, r.end as u32))
-            });
-            for_runs(&around, &cb.start, |r| {
-                bruns.push((r.start as u32, r.end as u32))
-            });
+            join_ranges(ranges, |a, b| fruns.push((a, b)));
             #[cfg(target_arch = "x86_64")]
             // SAFETY: AVX-512F checked by the caller; Soa arrays are padded.
             unsafe {
                 fc.gather_avx512(xs, &fruns);
-                bc.gather_avx512(&boundary.soa, &bruns);
+                bc.gather_avx512(&boundary.soa, bruns);
                 // Only candidates within h of the cell's particles' bounding
                 // box can be neighbours of any of them: about a third of
                 // the 27 cells' worth where the particles sit as a lattice.
@@ -702,8 +775,10 @@ fn build_chunk(
                 bc.cull_avx512(lo, hi, h2);
             }
         } else {
-            for_runs(&around, &cells.start, |r| fc.extend(xs, r));
-            for_runs(&around, &cb.start, |r| bc.extend(&boundary.soa, r));
+            join_ranges(ranges, |a, b| fc.extend(xs, a as usize..b as usize));
+            for &(a, b) in bruns {
+                bc.extend(&boundary.soa, a as usize..b as usize);
+            }
         }
         hits.reserve(fc.x.len().max(bc.x.len()));
         for i in p0..p1 {
@@ -825,6 +900,17 @@ mod tests {
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
         let x: Vec<Vec3> = (0..3000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();
+        // Wall particles on two faces of the box, some cells holding both.
+        let wall: Vec<Vec3> = (0..2000)
+            .map(|n| {
+                let (a, b) = (rnd(), rnd());
+                if n % 2 == 0 {
+                    Vec3::new(a, b, 0.02)
+                } else {
+                    Vec3::new(0.97, a, b)
+                }
+            })
+            .collect();
         let h = 0.08;
         let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
         let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
@@ -833,11 +919,13 @@ mod tests {
         let mut chunks = Vec::new();
         make_chunks(&cells, &mut chunks);
         assert_eq!(chunks.last().unwrap().end, xs.len());
-        let boundary = BoundarySet::new(&grid, vec![], 0.0);
+        let boundary = BoundarySet::new(&grid, wall, 1e-4);
         let mut local = vec![Local::default(); xs.len()];
         let k = CubicSpline::new(h);
+        let mut around = Around::default();
+        around.update(&grid, &cells, &boundary);
         build_lists(
-            &grid,
+            &around,
             &cells,
             &xs,
             &Soa::new(&xs),
@@ -848,18 +936,34 @@ mod tests {
             &mut local,
             None,
         );
+        let near = |p: &[Vec3], i: usize| -> Vec<u32> {
+            (0..p.len() as u32)
+                .filter(|&j| (xs[i] - p[j as usize]).length_squared() < h * h)
+                .collect()
+        };
+        let mut walls_seen = 0;
         for ch in &chunks {
             for i in ch.begin..ch.end {
                 let mut got: Vec<u32> = ch.of(i).nbr.to_vec();
                 got.sort();
-                let want: Vec<u32> = (0..xs.len() as u32)
-                    .filter(|&j| {
-                        j as usize != i && (xs[i] - xs[j as usize]).length_squared() < h * h
-                    })
+                let want: Vec<u32> = near(&xs, i)
+                    .into_iter()
+                    .filter(|&j| j as usize != i)
                     .collect();
                 assert_eq!(got, want, "particle {i}");
                 assert_eq!(local[i].count as usize, want.len());
+                let walls = near(&boundary.x, i).len();
+                assert_eq!(
+                    local[i].count_all - local[i].count,
+                    walls as u32,
+                    "particle {i}"
+                );
+                walls_seen += walls;
             }
         }
+        assert!(
+            walls_seen > 1000,
+            "{walls_seen} wall pairs: the test should see walls"
+        );
     }
 }

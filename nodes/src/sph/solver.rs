@@ -9,7 +9,7 @@ use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
-    BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, make_chunks,
+    Around, BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, make_chunks,
     sort_by_cell,
 };
 use super::pressure::{Dfsph, SolveSettings, apply_pressure, divergence_rates, wcsph_stiffness};
@@ -125,6 +125,7 @@ pub struct Solver {
     // Scratch.
     keys: Vec<u32>,
     cells: CellIndex,
+    around: Around,
     perm: Vec<u32>,
     chunks: Vec<Chunk>,
     local: Vec<Local>,
@@ -189,6 +190,7 @@ impl Solver {
             kv: vec![0.0; n],
             keys: vec![],
             cells: CellIndex::default(),
+            around: Around::default(),
             perm: vec![],
             chunks: vec![],
             local: vec![],
@@ -238,9 +240,10 @@ impl Solver {
         );
         self.permute();
         make_chunks(&self.cells, &mut self.chunks);
+        self.around.update(&self.grid, &self.cells, &self.boundary);
         self.local.resize(self.x.len(), Local::default());
         build_lists(
-            &self.grid,
+            &self.around,
             &self.cells,
             &self.x,
             &self.xs,

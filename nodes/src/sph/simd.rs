@@ -83,6 +83,62 @@ mod x86 {
         }
     }
 
+    /// The lane sums of eight vectors at once, each in the tree order of
+    /// [`hsum`] (lane k with k + 8, then k + 4, k + 2, k + 1), so bitwise
+    /// the same as eight calls: 16 shuffles and 8 additions instead of 64
+    /// operations. A pass ends every particle with such sums (the viscosity
+    /// pass with seven), and the shuffles share their port with the work.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub fn hsum8(v: [__m512; 8]) -> [f32; 8] {
+        // Lane k + k + 8: vector pairs (a, b) → [a0+a2, a1+a3, b0+b2, b1+b3]
+        // by 128-bit lane.
+        let l1 = |a: __m512, b: __m512| {
+            _mm512_add_ps(
+                _mm512_shuffle_f32x4::<0b01_00_01_00>(a, b),
+                _mm512_shuffle_f32x4::<0b11_10_11_10>(a, b),
+            )
+        };
+        let (s01, s23, s45, s67) = (
+            l1(v[0], v[1]),
+            l1(v[2], v[3]),
+            l1(v[4], v[5]),
+            l1(v[6], v[7]),
+        );
+        // k + k + 4: 128-bit lane L of the result holds vector L (resp. L + 4).
+        let l2 = |a: __m512, b: __m512| {
+            _mm512_add_ps(
+                _mm512_shuffle_f32x4::<0b10_00_10_00>(a, b),
+                _mm512_shuffle_f32x4::<0b11_01_11_01>(a, b),
+            )
+        };
+        let (t0, t1) = (l2(s01, s23), l2(s45, s67));
+        // k + k + 2, per lane [x0+x2, y0+y2, x1+x3, y1+y3] (x: vector L, y: L + 4).
+        let u = _mm512_add_ps(_mm512_unpacklo_ps(t0, t1), _mm512_unpackhi_ps(t0, t1));
+        // k + k + 1: element 4L is vector L's sum, 4L + 1 vector L + 4's.
+        let w = _mm512_add_ps(u, _mm512_permute_ps::<0b01_00_11_10>(u));
+        let order = _mm512_set_epi32(0, 0, 0, 0, 0, 0, 0, 0, 13, 9, 5, 1, 12, 8, 4, 0);
+        let r = _mm512_permutexvar_ps(order, w);
+        let mut out = [0.0f32; 16];
+        // SAFETY: 16 floats into a 16-float array.
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), r) };
+        [
+            out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7],
+        ]
+    }
+
+    /// The sum of the lanes of `v`: lane k with k + 8, then k + 4, k + 2,
+    /// k + 1 (the tree of [`hsum8`]).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub fn hsum(v: __m512) -> f32 {
+        let a = _mm512_add_ps(v, _mm512_shuffle_f32x4::<0b11_10_11_10>(v, v));
+        let b = _mm512_add_ps(a, _mm512_shuffle_f32x4::<0b01_01_01_01>(a, a));
+        let c = _mm512_add_ps(b, _mm512_permute_ps::<0b11_10_11_10>(b));
+        let d = _mm512_add_ps(c, _mm512_permute_ps::<0b01_01_01_01>(c));
+        _mm512_cvtss_f32(d)
+    }
+
     /// Compacts into `hits` the candidates (SoA `xs`, `ys`, `zs`, `ids`)
     /// closer than √h2 to `p`, except the one whose index is `own`
     /// (u32::MAX: none). Returns the number of hits, in candidate order.
@@ -442,15 +498,9 @@ mod x86 {
                 unsafe { o.set_len(o.len() + m) };
             }
         }
-        (
-            c.kv * _mm512_reduce_add_ps(w_acc),
-            Vec3::new(
-                _mm512_reduce_add_ps(gx_acc),
-                _mm512_reduce_add_ps(gy_acc),
-                _mm512_reduce_add_ps(gz_acc),
-            ),
-            _mm512_reduce_add_ps(sq_acc),
-        )
+        let z = _mm512_setzero_ps();
+        let [w, gx, gy, gz, sq, ..] = hsum8([w_acc, gx_acc, gy_acc, gz_acc, sq_acc, z, z, z]);
+        (c.kv * w, Vec3::new(gx, gy, gz), sq)
     }
 
     /// Gathers the `Vec3`s at `idx3` (indices already × 3) as three vectors
@@ -531,7 +581,7 @@ mod x86 {
             }
             k += 16;
         }
-        _mm512_reduce_add_ps(acc)
+        hsum(acc)
     }
 
     /// Σ_j (k_i + k_j) V_j ∇W_ij over one particle's list (the fluid part
@@ -573,11 +623,9 @@ mod x86 {
             }
             k += 16;
         }
-        Vec3::new(
-            _mm512_reduce_add_ps(ax),
-            _mm512_reduce_add_ps(ay),
-            _mm512_reduce_add_ps(az),
-        )
+        let z = _mm512_setzero_ps();
+        let [x, y, z, ..] = hsum8([ax, ay, az, z, z, z, z, z]);
+        Vec3::new(x, y, z)
     }
 
     /// Over one particle's list: Σ_j V_j ∇W_ij (v_ij·x_ij)/(|x_ij|² + εh²)
@@ -649,17 +697,51 @@ mod x86 {
             }
             k += 16;
         }
-        let sum3 = |a, b, c| {
-            Vec3::new(
-                _mm512_reduce_add_ps(a),
-                _mm512_reduce_add_ps(b),
-                _mm512_reduce_add_ps(c),
-            )
+        let [ax, ay, az, px, py, pz, rate, _] = hsum8([ax, ay, az, px, py, pz, rate, z]);
+        (Vec3::new(ax, ay, az), Vec3::new(px, py, pz), rate)
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    #[test]
+    fn joint_lane_sums_match_single_ones_bitwise() {
+        if !avx512() {
+            return;
+        }
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            // Mixed magnitudes, so a different order of additions rounds differently.
+            let u = (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+            u * 10f32.powi(((s >> 20) % 7) as i32 - 3)
         };
-        (
-            sum3(ax, ay, az),
-            sum3(px, py, pz),
-            _mm512_reduce_add_ps(rate),
-        )
+        let mut differs_from_serial = 0;
+        for _ in 0..200 {
+            let lanes: Vec<[f32; 16]> = (0..8).map(|_| std::array::from_fn(|_| rnd())).collect();
+            // SAFETY: AVX-512F checked above; 16-float arrays.
+            let (joint, single) = unsafe {
+                let v: [__m512; 8] = std::array::from_fn(|k| _mm512_loadu_ps(lanes[k].as_ptr()));
+                (hsum8(v), v.map(|x| hsum(x)))
+            };
+            for k in 0..8 {
+                assert_eq!(joint[k].to_bits(), single[k].to_bits(), "vector {k}");
+                let exact: f64 = lanes[k].iter().map(|&x| x as f64).sum();
+                let scale: f64 = lanes[k].iter().map(|&x| x.abs() as f64).sum();
+                assert!(
+                    (joint[k] as f64 - exact).abs() <= 1e-6 * scale,
+                    "vector {k}"
+                );
+                let serial: f32 = lanes[k].iter().sum();
+                differs_from_serial += (serial != joint[k]) as usize;
+            }
+        }
+        // The data can tell orders apart (else the bitwise check proves nothing).
+        assert!(differs_from_serial > 100, "{differs_from_serial}");
     }
 }

@@ -180,7 +180,10 @@ where
 #[inline(always)]
 pub fn divergence_increment(l: &Local, d: f32, inv_dt: f32) -> (f32, f64) {
     let keep = d > 0.0 && l.count_all >= DIVERGENCE_MIN_NEIGHBOURS;
-    let (m32, m64) = (0u32.wrapping_sub(keep as u32), 0u64.wrapping_sub(keep as u64));
+    let (m32, m64) = (
+        0u32.wrapping_sub(keep as u32),
+        0u64.wrapping_sub(keep as u64),
+    );
     (
         f32::from_bits((d * inv_dt * l.alpha).to_bits() & m32),
         f64::from_bits((d as f64).to_bits() & m64),

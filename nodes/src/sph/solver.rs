@@ -535,30 +535,61 @@ impl Solver {
         let n = self.x.len();
         let rho0 = self.settings.rest_density as f32;
         let has_local = self.local.len() == n;
-        // Sorted slot of each external index, then parallel gathers (the
-        // serial scatter was a visible share of a step on two threads).
-        let mut slot = vec![0u32; n];
-        for (i, &e) in self.id.iter().enumerate() {
-            slot[e as usize] = i as u32;
+        for o in [&mut *pos, &mut *vel] {
+            o.clear();
+            o.reserve(n);
         }
-        let density = |i: usize| {
-            if has_local {
-                self.local[i].density
-            } else {
-                1.0
+        for o in [&mut *dens, &mut *press] {
+            o.clear();
+            o.reserve(n);
+        }
+        // One parallel pass reading the sorted state in order and writing
+        // each particle to its external slot: random reads stall, random
+        // writes do not (the inverse permutation built serially and four
+        // parallel gathers through it took 0.39 ms at dam-break step 250 on
+        // two threads, this 0.26 ms).
+        struct Out(*mut Vec3, *mut Vec3, *mut f32, *mut f32);
+        // SAFETY: shared only to write disjoint elements (below).
+        unsafe impl Sync for Out {}
+        let out = Out(
+            pos.as_mut_ptr(),
+            vel.as_mut_ptr(),
+            dens.as_mut_ptr(),
+            press.as_mut_ptr(),
+        );
+        let (x, v, local, kd, kv, id) =
+            (&self.x, &self.v, &self.local, &self.kd, &self.kv, &self.id);
+        debug_assert!({
+            let mut seen = vec![false; n];
+            id.iter()
+                .all(|&e| !std::mem::replace(&mut seen[e as usize], true))
+        });
+        const C: usize = 4096;
+        (0..n.div_ceil(C)).into_par_iter().for_each(|c| {
+            let out = &out;
+            for i in c * C..(c * C + C).min(n) {
+                let e = id[i] as usize;
+                assert!(e < n);
+                // p = k ρ² / ρ0 with ρ = ρ0 r
+                let r = if has_local { local[i].density } else { 1.0 };
+                // SAFETY: `id` is a permutation of 0..n (the identity at
+                // construction, only ever reordered by `permute`), so every
+                // slot e < n (checked) is written by exactly one i; the
+                // buffers hold capacity n.
+                unsafe {
+                    out.0.add(e).write(x[i]);
+                    out.1.add(e).write(v[i]);
+                    out.2.add(e).write(r * rho0);
+                    out.3.add(e).write((kd[i] + kv[i]) * r * r * rho0);
+                }
             }
-        };
-        pos.clear();
-        pos.par_extend(slot.par_iter().map(|&i| self.x[i as usize]));
-        vel.clear();
-        vel.par_extend(slot.par_iter().map(|&i| self.v[i as usize]));
-        dens.clear();
-        dens.par_extend(slot.par_iter().map(|&i| density(i as usize) * rho0));
-        press.clear();
-        press.par_extend(slot.par_iter().map(|&i| {
-            let (i, r) = (i as usize, density(i as usize));
-            // p = k ρ² / ρ0 with ρ = ρ0 r
-            (self.kd[i] + self.kv[i]) * r * r * rho0
-        }));
+        });
+        // SAFETY: all n elements were written (each slot once, see above).
+        unsafe {
+            pos.set_len(n);
+            vel.set_len(n);
+            dens.set_len(n);
+            press.set_len(n);
+        }
     }
 }

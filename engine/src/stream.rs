@@ -302,15 +302,28 @@ impl Stream {
     /// Describes the first non-finite number in this value, if any
     /// (`velocities[12].y = NaN`), so it is caught where it first appears.
     pub fn first_non_finite(&self) -> Option<String> {
+        // Blocks are checked without a branch per element, as exponent bits
+        // (this runs on every output of every step), and the first bad
+        // block is searched again.
+        const B: usize = 256;
+        #[inline(always)]
+        fn fin(x: f32) -> bool {
+            x.to_bits() & 0x7f80_0000 != 0x7f80_0000
+        }
         fn vecs(name: &str, v: &[Vec3]) -> Option<String> {
-            v.iter()
-                .position(|p| !p.is_finite())
-                .map(|i| format!("{name}[{i}] = {}", v[i]))
+            let block = v.chunks(B).position(|c| {
+                !c.iter()
+                    .fold(true, |ok, p| ok & fin(p.x) & fin(p.y) & fin(p.z))
+            })?;
+            let i = block * B + v[block * B..].iter().position(|p| !p.is_finite())?;
+            Some(format!("{name}[{i}] = {}", v[i]))
         }
         fn scalars(name: &str, v: &[f32]) -> Option<String> {
-            v.iter()
-                .position(|p| !p.is_finite())
-                .map(|i| format!("{name}[{i}] = {}", v[i]))
+            let block = v
+                .chunks(B)
+                .position(|c| !c.iter().fold(true, |ok, &x| ok & fin(x)))?;
+            let i = block * B + v[block * B..].iter().position(|p| !p.is_finite())?;
+            Some(format!("{name}[{i}] = {}", v[i]))
         }
         match self {
             Stream::Particles(p) => vecs("positions", &p.positions)
@@ -337,5 +350,38 @@ impl Stream {
                 .find(|(_, v)| !v.is_finite())
                 .map(|(n, v)| format!("{n} = {v}")),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_non_finite_names_the_array_and_the_first_bad_index() {
+        let n = 1000;
+        let p = |f: &dyn Fn(&mut Particles)| {
+            let mut p = Particles {
+                positions: vec![Vec3::ONE; n],
+                velocities: vec![Vec3::ZERO; n],
+                densities: vec![1000.0; n],
+                pressures: vec![0.0; n],
+                ..Default::default()
+            };
+            f(&mut p);
+            Stream::Particles(p).first_non_finite()
+        };
+        assert_eq!(p(&|_| {}), None);
+        // In a later block, the second of two bad values in it, the last
+        // (partial) block, and the first element.
+        let got = p(&|p| {
+            p.velocities[777].y = f32::NAN;
+            p.velocities[900].x = f32::INFINITY;
+        });
+        assert_eq!(got.as_deref(), Some("velocities[777] = [0, NaN, 0]"));
+        let got = p(&|p| p.pressures[n - 1] = f32::NEG_INFINITY);
+        assert_eq!(got.as_deref(), Some("pressures[999] = -inf"));
+        let got = p(&|p| p.positions[0].z = f32::NAN);
+        assert_eq!(got.as_deref(), Some("positions[0] = [1, 1, NaN]"));
     }
 }

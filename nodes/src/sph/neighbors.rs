@@ -675,14 +675,10 @@ impl Around {
             grid.around(c as u32, &mut ranks);
             ranks.sort_unstable();
             let first = self.runs.len();
-            for &r in &ranks {
-                let n = self.runs.len();
-                if n > first && self.runs[n - 1].1 == r {
-                    self.runs[n - 1].1 = r + 1;
-                } else {
-                    self.runs.push((r, r + 1));
-                }
-            }
+            // Runs of consecutive ranks: each rank as the range r..r + 1, joined.
+            join_ranges(ranks.iter().map(|&r| (r, r + 1)), |a, b| {
+                self.runs.push((a, b))
+            });
             let nf = self.runs.len() - first;
             let wall = &boundary.cells.start;
             join_ranges(

@@ -352,8 +352,9 @@ mod tests {
             }
         }
         assert!(scale > 1e-4, "viscous change {scale} m/s");
+        // c_ij is stored in half precision: each term rounds by up to 2⁻¹¹.
         assert!(
-            worst < 1e-4 * scale,
+            worst < 1e-3 * scale,
             "viscosity off by {worst} m/s of {scale}"
         );
     }

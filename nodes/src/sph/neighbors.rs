@@ -9,6 +9,7 @@
 //! whatever the number of threads: results are deterministic.
 
 use glam::{DVec3, Vec3};
+use half::f16;
 use rayon::prelude::*;
 
 use super::forces::VISCOSITY_EPS;
@@ -184,25 +185,43 @@ pub struct Chunk {
     /// by component (struct of arrays). Stored whole, not as the scalar
     /// (dW/dr)/r, so the pressure passes stream it instead of gathering
     /// x_j for every pair (gathers are what those passes wait on).
-    pub gx: Vec<f32>,
-    pub gy: Vec<f32>,
-    pub gz: Vec<f32>,
+    ///
+    /// As IEEE half precision (relative rounding ≤ 2⁻¹¹ ≈ 4.9e-4; round to
+    /// nearest is odd in the sign, so g_ji = −g_ij still holds exactly and
+    /// the pair forces stay antisymmetric): the lists are read six times a
+    /// substep and written once, ~20 B per pair as f32 against 12 B now,
+    /// ~28 MB at the dam break, more than the caches hold. Each array ends
+    /// with [`Chunk::PAD`] zeros, so a block of 16 loads whole from any
+    /// particle's list (see [`Pairs`]).
+    pub gx: Vec<f16>,
+    pub gy: Vec<f16>,
+    pub gz: Vec<f16>,
     /// The pair's viscosity factor c_ij = 1/(s_ij (|x_ij|² + ε h²)), m, with
     /// s_ij the scalar of V_j ∇W_ij = s_ij x_ij (1/m²) and ε =
     /// `forces::VISCOSITY_EPS` (0 where s_ij = 0): (v_ij·x_ij)/(|x_ij|² + εh²)
     /// = (v_ij·V_j ∇W_ij) c_ij, so the viscosity pass gathers no x_j and
     /// divides nothing (it was 16 % of a dam-break step, now 12 %).
-    pub cv: Vec<f32>,
+    /// Half precision like `g*`, clamped to ±[`CV_MAX`]: c_ij grows without
+    /// bound as s_ij → 0 at the support's edge, where its term
+    /// (v_ij·g_ij) c_ij g_ij ∝ s_ij vanishes (the clamp acts above
+    /// r = 0.997 h and changes only such vanishing terms).
+    pub cv: Vec<f16>,
 }
 
-/// One particle's neighbours and pair gradients (see [`Chunk`]).
+/// The largest |c_ij| kept (see [`Chunk::cv`]): the largest finite f16.
+pub const CV_MAX: f32 = 65504.0;
+
+/// One particle's neighbours and pair gradients (see [`Chunk`]): `nbr` is
+/// the list; `gx`, `gy`, `gz` and `cv` start at the same pair and run at
+/// least [`Chunk::PAD`] entries past its end (the next particles' pairs or
+/// the chunk's zero padding), so blocks of 16 load without masks.
 #[derive(Clone, Copy)]
 pub struct Pairs<'a> {
     pub nbr: &'a [u32],
-    pub gx: &'a [f32],
-    pub gy: &'a [f32],
-    pub gz: &'a [f32],
-    pub cv: &'a [f32],
+    pub gx: &'a [f16],
+    pub gy: &'a [f16],
+    pub gz: &'a [f16],
+    pub cv: &'a [f16],
 }
 
 impl Pairs<'_> {
@@ -223,33 +242,67 @@ impl Pairs<'_> {
     pub fn get(&self, k: usize) -> (usize, Vec3) {
         (
             self.nbr[k] as usize,
-            Vec3::new(self.gx[k], self.gy[k], self.gz[k]),
+            Vec3::new(
+                self.gx[k].to_f32(),
+                self.gy[k].to_f32(),
+                self.gz[k].to_f32(),
+            ),
         )
+    }
+
+    /// Whether the pair arrays run [`Chunk::PAD`] entries past the list.
+    #[inline(always)]
+    pub fn padded(&self) -> bool {
+        let m = self.nbr.len() + Chunk::PAD;
+        self.gx.len() >= m && self.gy.len() >= m && self.gz.len() >= m && self.cv.len() >= m
     }
 }
 
 impl Chunk {
-    /// Neighbours and pair gradients of particle `i` (which must be in this chunk).
+    /// Zeros at the end of each `g*` and `cv` array: a 16-wide block that
+    /// starts inside a list stays inside the array.
+    pub const PAD: usize = 15;
+
+    /// Neighbours and pair gradients of particle `i` (which must be in this
+    /// chunk and have its list built).
     #[inline(always)]
     pub fn of(&self, i: usize) -> Pairs<'_> {
         let a = self.offsets[i - self.begin] as usize;
         let b = self.offsets[i - self.begin + 1] as usize;
+        let e = self.gx.len();
+        debug_assert!(e >= b + Self::PAD);
         Pairs {
             nbr: &self.nbr[a..b],
-            gx: &self.gx[a..b],
-            gy: &self.gy[a..b],
-            gz: &self.gz[a..b],
-            cv: &self.cv[a..b],
+            gx: &self.gx[a..e],
+            gy: &self.gy[a..e],
+            gz: &self.gz[a..e],
+            cv: &self.cv[a..e],
         }
     }
 
+    /// Empties the lists, leaving the padding.
     fn clear(&mut self) {
         self.offsets.clear();
         self.nbr.clear();
-        self.gx.clear();
-        self.gy.clear();
-        self.gz.clear();
-        self.cv.clear();
+        for g in self.g_mut() {
+            g.clear();
+            g.resize(Self::PAD, f16::ZERO);
+        }
+    }
+
+    /// The half-precision arrays, in the order `simd::kernel_sums` writes them.
+    fn g_mut(&mut self) -> [&mut Vec<f16>; 4] {
+        [&mut self.gx, &mut self.gy, &mut self.gz, &mut self.cv]
+    }
+
+    /// Appends one pair's V_j ∇W_ij and c_ij (scalar path), keeping the padding.
+    fn push_pair(&mut self, g: Vec3, cv: f32) {
+        let cv = cv.clamp(-CV_MAX, CV_MAX);
+        for (a, v) in self.g_mut().into_iter().zip([g.x, g.y, g.z, cv]) {
+            let n = a.len() - Self::PAD;
+            a[n] = f16::from_f32(v);
+            a.push(f16::ZERO);
+        }
     }
 }
 
@@ -491,12 +544,7 @@ fn fluid_and_wall_sums_avx512(
             hits,
             Some(&mut ch.nbr),
         );
-        let (rho_f, gsum, sq) = simd::kernel_sums(
-            hits,
-            m,
-            cf,
-            Some([&mut ch.gx, &mut ch.gy, &mut ch.gz, &mut ch.cv]),
-        );
+        let (rho_f, gsum, sq) = simd::kernel_sums(hits, m, cf, Some(ch.g_mut()));
         // Walls: their sums only.
         let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits, None);
         let (rho_b, gb, _) = if mb > 0 {
@@ -805,14 +853,14 @@ fn build_chunk(
                     gsum += g;
                     sq += g.length_squared();
                     ch.nbr.push(j);
-                    ch.gx.push(g.x);
-                    ch.gy.push(g.y);
-                    ch.gz.push(g.z);
-                    ch.cv.push(if gs != 0.0 {
-                        1.0 / (gs * (d.length_squared() + VISCOSITY_EPS * h2))
-                    } else {
-                        0.0
-                    });
+                    ch.push_pair(
+                        g,
+                        if gs != 0.0 {
+                            1.0 / (gs * (d.length_squared() + VISCOSITY_EPS * h2))
+                        } else {
+                            0.0
+                        },
+                    );
                     c += 1;
                 }
                 let mut gb = Vec3::ZERO;

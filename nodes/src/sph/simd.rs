@@ -69,10 +69,45 @@ pub use x86::*;
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::super::neighbors::Pairs;
+    use super::super::neighbors::{CV_MAX, Chunk, Pairs};
     use super::{Hits, SplineConsts};
     use glam::Vec3;
+    use half::f16;
     use std::arch::x86_64::*;
+
+    /// Lanes `k..k + 16` of a half-precision pair array as f32, lanes
+    /// outside `lanes` zero.
+    ///
+    /// # Safety
+    /// AVX-512F; `k + 16 <= a.len()` (the lists' padding, see `Pairs`).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn load_half(a: &[f16], k: usize, lanes: __mmask16) -> __m512 {
+        debug_assert!(k + 16 <= a.len());
+        // SAFETY: 16 elements (32 bytes) from k lie inside `a`, as promised.
+        unsafe {
+            _mm512_maskz_cvtph_ps(
+                lanes,
+                _mm256_loadu_si256(a.as_ptr().add(k) as *const __m256i),
+            )
+        }
+    }
+
+    /// Stores 16 lanes as half precision at `p` (round to nearest even).
+    ///
+    /// # Safety
+    /// AVX-512F; `p` valid for 16 writes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn store_half(p: *mut f16, v: __m512) {
+        // SAFETY: forwarded from the caller.
+        unsafe {
+            _mm256_storeu_si256(
+                p as *mut __m256i,
+                _mm512_cvtps_ph::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(v),
+            )
+        }
+    }
 
     #[inline(always)]
     fn tail(rem: usize) -> __mmask16 {
@@ -396,13 +431,15 @@ mod x86 {
         hits: &Hits,
         m: usize,
         c: SplineConsts,
-        mut out: Option<[&mut Vec<f32>; 4]>,
+        mut out: Option<[&mut Vec<f16>; 4]>,
     ) -> (f32, Vec3, f32) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
         let store = out.is_some();
-        let end = |o: &mut Vec<f32>| {
-            o.reserve(m + 16);
-            o.as_mut_ptr().wrapping_add(o.len())
+        // Written over the padding at the end of the lists (see `Chunk::PAD`).
+        let end = |o: &mut Vec<f16>| {
+            assert!(o.len() >= Chunk::PAD);
+            o.reserve(m + 32);
+            o.as_mut_ptr().wrapping_add(o.len() - Chunk::PAD)
         };
         let null = std::ptr::null_mut;
         let (px, py, pz, pc) = match out.as_mut() {
@@ -419,6 +456,7 @@ mod x86 {
             _mm512_set1_ps(6.0),
         );
         let r_min = _mm512_set1_ps(c.r_min);
+        let (cmin, cmax) = (_mm512_set1_ps(-CV_MAX), _mm512_set1_ps(CV_MAX));
         let mut w_acc = _mm512_setzero_ps();
         let (mut gx_acc, mut gy_acc, mut gz_acc) = (
             _mm512_setzero_ps(),
@@ -470,14 +508,16 @@ mod x86 {
                     _mm512_mul_ps(dz, gs),
                 );
                 if store {
-                    _mm512_storeu_ps(px.add(k), gx);
-                    _mm512_storeu_ps(py.add(k), gy);
-                    _mm512_storeu_ps(pz.add(k), gz);
-                    // c = 1/(s (r² + ε h²)), 0 where s = 0 (see `Chunk::cv`).
+                    // Lanes past m hold zeros (their d is 0, so are g and c).
+                    store_half(px.add(k), gx);
+                    store_half(py.add(k), gy);
+                    store_half(pz.add(k), gz);
+                    // c = 1/(s (r² + ε h²)), 0 where s = 0, clamped (see `Chunk::cv`).
                     let s_ok = _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(gs, _mm512_setzero_ps()) & lanes;
                     let cv =
                         _mm512_maskz_div_ps(s_ok, one, _mm512_mul_ps(gs, _mm512_add_ps(r2, eps)));
-                    _mm512_storeu_ps(pc.add(k), cv);
+                    let cv = _mm512_min_ps(_mm512_max_ps(cv, cmin), cmax);
+                    store_half(pc.add(k), cv);
                 }
                 gx_acc = _mm512_add_ps(gx_acc, gx);
                 gy_acc = _mm512_add_ps(gy_acc, gy);
@@ -493,9 +533,15 @@ mod x86 {
             k += 16;
         }
         if let Some(o) = out {
-            for o in o {
-                // SAFETY: m values were written into the reserved capacity.
-                unsafe { o.set_len(o.len() + m) };
+            let full = m.div_ceil(16) * 16;
+            for (o, p) in o.into_iter().zip([px, py, pz, pc]) {
+                // SAFETY: the blocks wrote `full` values from p (zeros past m),
+                // this block of zeros the 16 after them: m values and PAD zeros,
+                // inside the m + 32 reserved past the old end.
+                unsafe {
+                    store_half(p.add(full), _mm512_setzero_ps());
+                    o.set_len(o.len() + m);
+                }
             }
         }
         let z = _mm512_setzero_ps();
@@ -551,6 +597,7 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
         let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
         let (vx, vy, vz) = (
             _mm512_set1_ps(vi.x),
             _mm512_set1_ps(vi.y),
@@ -560,13 +607,13 @@ mod x86 {
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
-            // SAFETY: masked loads inside the slices (all of length n); gathered
-            // indices are list entries.
+            // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
-                let gx = _mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k));
-                let gy = _mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k));
-                let gz = _mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k));
+                let gx = load_half(p.gx, k, lanes);
+                let gy = load_half(p.gy, k, lanes);
+                let gz = load_half(p.gz, k, lanes);
                 // 3j as j + 2j: vpmulld has a 10-cycle latency on the gather's path.
                 let j3 = _mm512_add_epi32(j, _mm512_add_epi32(j, j));
                 let (ux, uy, uz) = gather3(v, j3, lanes);
@@ -593,6 +640,7 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
         let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
         let vki = _mm512_set1_ps(ki);
         let (mut ax, mut ay, mut az) = (
             _mm512_setzero_ps(),
@@ -602,24 +650,15 @@ mod x86 {
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
-            // SAFETY: masked loads inside the slices (all of length n); gathered
-            // indices are list entries.
+            // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
                 let kj = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), lanes, j, kk.as_ptr());
                 let s = _mm512_add_ps(vki, kj);
-                ax = _mm512_add_ps(
-                    ax,
-                    _mm512_mul_ps(_mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k)), s),
-                );
-                ay = _mm512_add_ps(
-                    ay,
-                    _mm512_mul_ps(_mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k)), s),
-                );
-                az = _mm512_add_ps(
-                    az,
-                    _mm512_mul_ps(_mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k)), s),
-                );
+                ax = _mm512_add_ps(ax, _mm512_mul_ps(load_half(p.gx, k, lanes), s));
+                ay = _mm512_add_ps(ay, _mm512_mul_ps(load_half(p.gy, k, lanes), s));
+                az = _mm512_add_ps(az, _mm512_mul_ps(load_half(p.gz, k, lanes), s));
             }
             k += 16;
         }
@@ -648,7 +687,7 @@ mod x86 {
         ki: f32,
     ) -> (Vec3, Vec3, f32) {
         let n = p.len();
-        assert!(p.cv.len() == n);
+        assert!(p.padded(), "pair arrays without their padding");
         let warm = !kk.is_empty();
         let (vx, vy, vz) = (
             _mm512_set1_ps(vi.x),
@@ -663,16 +702,16 @@ mod x86 {
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
-            // SAFETY: masked loads inside the slices (all of length n); gathered
-            // indices are list entries.
+            // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
                 let j3 = _mm512_add_epi32(j, _mm512_add_epi32(j, j));
                 let (ux, uy, uz) = gather3(v, j3, lanes);
-                let gx = _mm512_maskz_loadu_ps(lanes, p.gx.as_ptr().add(k));
-                let gy = _mm512_maskz_loadu_ps(lanes, p.gy.as_ptr().add(k));
-                let gz = _mm512_maskz_loadu_ps(lanes, p.gz.as_ptr().add(k));
-                let c = _mm512_maskz_loadu_ps(lanes, p.cv.as_ptr().add(k));
+                let gx = load_half(p.gx, k, lanes);
+                let gy = load_half(p.gy, k, lanes);
+                let gz = load_half(p.gz, k, lanes);
+                let c = load_half(p.cv, k, lanes);
                 // v_ij·V_j ∇W_ij: the density rate's term, and times c_ij
                 // the viscosity's (v_ij·x_ij)/(|x_ij|² + εh²).
                 let vg = _mm512_add_ps(

@@ -161,6 +161,20 @@ impl SphNode {
                 ),
             ));
         }
+        // The neighbour lists hold V ∇W_ij in half precision (`neighbors::Chunk`).
+        let gmax = solver::max_pair_gradient(spacing, support);
+        if !(solver::PAIR_GRADIENT_RANGE.0..=solver::PAIR_GRADIENT_RANGE.1).contains(&gmax) {
+            return Err(NodeError::param(
+                "spacing",
+                format!(
+                    "spacing {spacing} m with support radius {support} m gives kernel gradients V∇W up to {gmax:.2e} 1/m; \
+                     the neighbour lists hold them in half precision, which needs {:.0e} to {:.0e} 1/m \
+                     (at a support of 2 spacings: support radius between 21 µm and 64 m)",
+                    solver::PAIR_GRADIENT_RANGE.0,
+                    solver::PAIR_GRADIENT_RANGE.1
+                ),
+            ));
+        }
         let rest_density = p
             .get("density")
             .map(|_| p.f64("density"))

@@ -966,6 +966,8 @@ mod tests {
         let boundary = BoundarySet::new(&grid, wall, 1e-4);
         let mut local = vec![Local::default(); xs.len()];
         let k = CubicSpline::new(h);
+        // The particle volume at spacing h/2, as the solver has it.
+        let volume = h * h * h / 8.0;
         let mut around = Around::default();
         around.update(&grid, &cells, &boundary);
         build_lists(
@@ -975,7 +977,7 @@ mod tests {
             &Soa::new(&xs),
             &boundary,
             &k,
-            1.0,
+            volume,
             &mut chunks,
             &mut local,
             None,
@@ -985,6 +987,25 @@ mod tests {
                 .filter(|&j| (xs[i] - p[j as usize]).length_squared() < h * h)
                 .collect()
         };
+        // Stored pair gradients: V ∇W_ij to half precision, antisymmetric exactly.
+        let mut g_of = std::collections::HashMap::new();
+        let mut worst = 0.0f64;
+        for ch in &chunks {
+            for i in ch.begin..ch.end {
+                let p = ch.of(i);
+                for n in 0..p.len() {
+                    let (j, g) = p.get(n);
+                    let d = xs[i] - xs[j];
+                    let want = d * (volume * k.grad_over_r(d.length()));
+                    worst = worst.max(((g - want).length() / want.length().max(1e-3)) as f64);
+                    g_of.insert((i, j), g);
+                }
+            }
+        }
+        assert!(worst < 2e-3, "gradient off by {worst} (relative)");
+        for (&(i, j), &g) in &g_of {
+            assert_eq!(g_of[&(j, i)], -g, "pair {i} {j}");
+        }
         let mut walls_seen = 0;
         for ch in &chunks {
             for i in ch.begin..ch.end {

@@ -104,6 +104,19 @@ pub fn lattice_volume(s: f64, kernel: &CubicSpline) -> f64 {
     1.0 / sum
 }
 
+/// Largest |V ∇W_ij| between fluid particles at `spacing` with support
+/// radius `support` (both m), 1/m: the cubic spline's slope peaks at r = h/3.
+pub fn max_pair_gradient(spacing: f64, support: f64) -> f64 {
+    let kernel = CubicSpline::new(support as f32);
+    let r = support as f32 / 3.0;
+    lattice_volume(spacing, &kernel) * (kernel.grad_over_r(r) * r).abs() as f64
+}
+
+/// The range of [`max_pair_gradient`] the half-precision lists hold well,
+/// 1/m: below 3e4 none overflows (f16 ends at 65504), above 1e-2 the
+/// gradients at 1 % of it are still normal numbers (from 6.1e-5).
+pub const PAIR_GRADIENT_RANGE: (f64, f64) = (1e-2, 3e4);
+
 /// The SPH solver.
 pub struct Solver {
     pub settings: SolverSettings,

@@ -219,6 +219,19 @@ fn invalid_parameters_are_refused_before_the_first_step() {
     assert!(e.contains("container") && e.contains("max"), "{e}");
     let e = build_err("spacing: 0.01\nsupport_radius: 0.001");
     assert!(e.contains("support_radius"), "{e}");
+    // A scale whose kernel gradients the half-precision lists cannot hold.
+    let e = build_err(
+        "spacing: 0.000005\ncontainer: {kind: box, min: [0, 0, 0], max: [0.0001, 0.0001, 0.0001]}\nfluid: {shape: box, min: [0, 0, 0], max: [0.00005, 0.00005, 0.00005]}",
+    );
+    assert!(e.contains("spacing") && e.contains("half precision"), "{e}");
+    // The and the graphs' scales pass the check.
+    for (s, h) in [(0.05, 0.1), (0.001, 0.002), (0.0005, 0.001), (0.01, 0.05)] {
+        let g = solver::max_pair_gradient(s, h);
+        assert!(
+            (solver::PAIR_GRADIENT_RANGE.0..solver::PAIR_GRADIENT_RANGE.1).contains(&g),
+            "{s} {h}: {g}"
+        );
+    }
     // Zero particles from the input stream: refused at step 0, before stepping.
     let p = params("fluid: {shape: input}");
     let mut node = SphNode::build(&p).unwrap();

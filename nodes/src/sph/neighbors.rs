@@ -511,29 +511,23 @@ impl Candidates {
     }
 }
 
-/// The AVX-512 path of one particle's sums in [`build_lists`]: its fluid
-/// neighbours (appended to the chunk's list with their V_j ∇W_ij) and
-/// walls. Returns (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
-/// Σ_b ψ_b ∇W_ib, wall count).
+/// The AVX-512 path of one particle's sums in [`build_lists`], first stage:
+/// its fluid neighbours, their indices appended to the chunk's `nbr` and
+/// their offsets left in `hits`. Returns their count.
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn fluid_and_wall_sums_avx512(
+fn select_fluid_avx512(
     i: usize,
     xi: Vec3,
     h2: f32,
     fc: &Candidates,
-    bc: &Candidates,
     hits: &mut simd::Hits,
-    cf: simd::SplineConsts,
-    cw: simd::SplineConsts,
     ch: &mut Chunk,
-) -> (f32, Vec3, f32, u32, Vec3, u32) {
+) -> usize {
     // SAFETY: the caller checked AVX-512F; `hits` was reserved for the
     // larger of the two candidate sets.
     unsafe {
-        // Fluid neighbours: indices and V_j ∇W_ij straight onto the lists.
-        let m = simd::select(
+        simd::select(
             &fc.x,
             &fc.y,
             &fc.z,
@@ -543,12 +537,34 @@ fn fluid_and_wall_sums_avx512(
             h2,
             hits,
             Some(&mut ch.nbr),
-        );
-        let (rho_f, gsum, sq) = simd::kernel_sums(hits, m, cf, Some(ch.g_mut()));
+        )
+    }
+}
+
+/// The second stage: the kernel sums of the `m` fluid neighbours in `hits`
+/// (their V_j ∇W_ij appended to the chunk's lists), then the walls'.
+/// Returns (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
+/// Σ_b ψ_b ∇W_ib, wall count).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn finish_sums_avx512(
+    xi: Vec3,
+    m: usize,
+    h2: f32,
+    bc: &Candidates,
+    hits: &mut simd::Hits,
+    cf: simd::SplineConsts,
+    cw: simd::SplineConsts,
+    ch: &mut Chunk,
+) -> (f32, Vec3, f32, u32, Vec3, u32) {
+    // SAFETY: as in `select_fluid_avx512`.
+    unsafe {
+        let (rho_f, gsum, sq) = simd::kernel_sums::<true>(hits, m, cf, Some(ch.g_mut()));
         // Walls: their sums only.
         let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits, None);
         let (rho_b, gb, _) = if mb > 0 {
-            simd::kernel_sums(hits, mb, cw, None)
+            simd::kernel_sums::<false>(hits, mb, cw, None)
         } else {
             (0.0, Vec3::ZERO, 0.0)
         };
@@ -782,7 +798,7 @@ fn build_chunk(
     ch.offsets.push(0);
     let mut fc = Candidates::default();
     let mut bc = Candidates::default();
-    let mut hits = simd::Hits::default();
+    let mut hits = [simd::Hits::default(), simd::Hits::default()];
     let mut fruns = Vec::with_capacity(27);
     for c in ch.cell_begin..ch.cell_end {
         let (p0, p1) = (
@@ -824,84 +840,116 @@ fn build_chunk(
                 bc.extend(&boundary.soa, a as usize..b as usize);
             }
         }
-        hits.reserve(fc.x.len().max(bc.x.len()));
+        for h in &mut hits {
+            h.reserve(fc.x.len().max(bc.x.len()));
+        }
+        // AVX-512: particle i's filter runs before particle i − 1's kernel
+        // sums (two hit buffers), so the sums never load hits that the
+        // filter has only just stored: a load spanning several recent
+        // stores waits until all of them reach the cache (7 % of the build).
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // One call site each, so they inline (one more turn to finish the last).
+            let mut pending: Option<(usize, usize)> = None;
+            for i in p0..=p1 {
+                let next =
+                    (i < p1).then(|| select_fluid_avx512(i, x[i], h2, &fc, &mut hits[i & 1], ch));
+                if let Some((j, mj)) = pending.take() {
+                    let sums = finish_sums_avx512(x[j], mj, h2, &bc, &mut hits[j & 1], cf, cw, ch);
+                    record(j, sums, ch, out, vout.as_deref_mut(), kw, dt, avx512);
+                }
+                pending = next.map(|m| (i, m));
+            }
+            continue;
+        }
         for i in p0..p1 {
             let xi = x[i];
-            let (rho, gsum, sq, count, gb, nb) = if avx512 {
-                #[cfg(target_arch = "x86_64")]
-                {
-                    fluid_and_wall_sums_avx512(i, xi, h2, &fc, &bc, &mut hits, cf, cw, ch)
+            let mut rho = kernel.w0() * volume;
+            let mut gsum = Vec3::ZERO;
+            let mut sq = 0.0f32;
+            let m = fc.select(xi, h2);
+            let mut c = 0;
+            for &k in &fc.sel[..m] {
+                let j = fc.idx[k as usize];
+                if j as usize == i {
+                    continue;
                 }
-                #[cfg(not(target_arch = "x86_64"))]
-                unreachable!()
-            } else {
-                let mut rho = kernel.w0() * volume;
-                let mut gsum = Vec3::ZERO;
-                let mut sq = 0.0f32;
-                let m = fc.select(xi, h2);
-                let mut c = 0;
-                for &k in &fc.sel[..m] {
-                    let j = fc.idx[k as usize];
-                    if j as usize == i {
-                        continue;
-                    }
-                    let d = xi - x[j as usize];
-                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                    rho += volume * w;
-                    let gs = volume * gr;
-                    let g = d * gs;
-                    gsum += g;
-                    sq += g.length_squared();
-                    ch.nbr.push(j);
-                    ch.push_pair(
-                        g,
-                        if gs != 0.0 {
-                            1.0 / (gs * (d.length_squared() + VISCOSITY_EPS * h2))
-                        } else {
-                            0.0
-                        },
-                    );
-                    c += 1;
-                }
-                let mut gb = Vec3::ZERO;
-                let m = bc.select(xi, h2);
-                for &k in &bc.sel[..m] {
-                    let d = xi - boundary.x[bc.idx[k as usize] as usize];
-                    let (w, gr) = kernel.w_and_grad_over_r(d.length());
-                    rho += boundary.volume * w;
-                    gb += d * (boundary.volume * gr);
-                }
-                (rho, gsum, sq, c as u32, gb, m as u32)
-            };
-            ch.offsets.push(ch.nbr.len() as u32);
-            // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
-            // (walls mirror the pressure, see `pressure`).
-            let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
-            out[i - ch.begin] = Local {
-                density: rho,
-                grad_b: gb,
-                alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
-                count,
-                count_all: count + nb,
-            };
-            if let Some(vo) = vout.as_deref_mut() {
-                let ki = kw[i];
-                let p = ch.of(i);
-                let mut a = gb * (2.0 * ki);
-                #[cfg(target_arch = "x86_64")]
-                if avx512 {
-                    // SAFETY: AVX-512F checked; list indices are particles of `kw`.
-                    a += unsafe { simd::pressure_sum(p, kw, ki) };
-                }
-                if !avx512 {
-                    for n in 0..p.len() {
-                        let (j, g) = p.get(n);
-                        a += g * (ki + kw[j]);
-                    }
-                }
-                vo[i - ch.begin] -= a * dt;
+                let d = xi - x[j as usize];
+                let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                rho += volume * w;
+                let gs = volume * gr;
+                let g = d * gs;
+                gsum += g;
+                sq += g.length_squared();
+                ch.nbr.push(j);
+                ch.push_pair(
+                    g,
+                    if gs != 0.0 {
+                        1.0 / (gs * (d.length_squared() + VISCOSITY_EPS * h2))
+                    } else {
+                        0.0
+                    },
+                );
+                c += 1;
+            }
+            let mut gb = Vec3::ZERO;
+            let m = bc.select(xi, h2);
+            for &k in &bc.sel[..m] {
+                let d = xi - boundary.x[bc.idx[k as usize] as usize];
+                let (w, gr) = kernel.w_and_grad_over_r(d.length());
+                rho += boundary.volume * w;
+                gb += d * (boundary.volume * gr);
+            }
+            let sums = (rho, gsum, sq, c as u32, gb, m as u32);
+            record(i, sums, ch, out, vout.as_deref_mut(), kw, dt, avx512);
+        }
+    }
+}
+
+/// Ends particle i's list in [`build_chunk`] and stores what it found:
+/// `sums` = (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
+/// Σ_b ψ_b ∇W_ib, wall count); applies the warm start if `vout`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn record(
+    i: usize,
+    sums: (f32, Vec3, f32, u32, Vec3, u32),
+    ch: &mut Chunk,
+    out: &mut [Local],
+    vout: Option<&mut [Vec3]>,
+    kw: &[f32],
+    dt: f32,
+    avx512: bool,
+) {
+    let (rho, gsum, sq, count, gb, nb) = sums;
+    let end = ch.offsets[i - ch.begin] + count;
+    ch.offsets.push(end);
+    // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
+    // (walls mirror the pressure, see `pressure`).
+    let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
+    out[i - ch.begin] = Local {
+        density: rho,
+        grad_b: gb,
+        alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },
+        count,
+        count_all: count + nb,
+    };
+    if let Some(vo) = vout {
+        let ki = kw[i];
+        let p = ch.of(i);
+        let mut a = gb * (2.0 * ki);
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: AVX-512F checked; list indices are particles of `kw`.
+            a += unsafe { simd::pressure_sum(p, kw, ki) };
+        }
+        if !avx512 {
+            for n in 0..p.len() {
+                let (j, g) = p.get(n);
+                a += g * (ki + kw[j]);
             }
         }
+        vo[i - ch.begin] -= a * dt;
     }
 }
 

@@ -420,21 +420,25 @@ mod x86 {
     }
 
     /// Kernel sums over the first `m` hits: returns (Σ V W, Σ V ∇W, Σ |V ∇W|²)
-    /// and writes each hit's V ∇W into `hits.g*` (cubic spline of
-    /// `kernel::CubicSpline`, evaluated branch-free).
+    /// (cubic spline of `kernel::CubicSpline`, evaluated branch-free) and,
+    /// if `STORE`, appends each hit's V ∇W_ij and c_ij to the lists `out`
+    /// (half precision, over their padding; see `Chunk`). One instance per
+    /// use, so each has one call site and inlines.
     ///
     /// # Safety
-    /// The CPU must support AVX-512F; `hits` must hold `m + 16` slots.
+    /// The CPU must support AVX-512F; `hits` must hold `m + 16` slots;
+    /// `out` is `Some` if `STORE`.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn kernel_sums(
+    pub unsafe fn kernel_sums<const STORE: bool>(
         hits: &Hits,
         m: usize,
         c: SplineConsts,
         mut out: Option<[&mut Vec<f16>; 4]>,
     ) -> (f32, Vec3, f32) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
-        let store = out.is_some();
+        assert_eq!(out.is_some(), STORE);
+        let store = STORE;
         // Written over the padding at the end of the lists (see `Chunk::PAD`).
         let end = |o: &mut Vec<f16>| {
             assert!(o.len() >= Chunk::PAD);

@@ -123,6 +123,10 @@ mod x86 {
     /// the same as eight calls: 16 shuffles and 8 additions instead of 64
     /// operations. A pass ends every particle with such sums (the viscosity
     /// pass with seven), and the shuffles share their port with the work.
+    ///
+    /// # Safety
+    /// AVX-512F (a safe `target_feature` function: callers outside such
+    /// functions call it in `unsafe`).
     #[inline]
     #[target_feature(enable = "avx512f")]
     pub fn hsum8(v: [__m512; 8]) -> [f32; 8] {
@@ -164,6 +168,9 @@ mod x86 {
 
     /// The sum of the lanes of `v`: lane k with k + 8, then k + 4, k + 2,
     /// k + 1 (the tree of [`hsum8`]).
+    ///
+    /// # Safety
+    /// AVX-512F, as [`hsum8`].
     #[inline]
     #[target_feature(enable = "avx512f")]
     pub fn hsum(v: __m512) -> f32 {

@@ -180,9 +180,9 @@ pub fn integrate_forces(
 /// scalar loop, the viscosity's through the lists' `cv`: no x_j).
 ///
 /// # Safety
-/// AVX-512F; the chunk's list indices lie inside `v` and `warm` (unless empty).
+/// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `v` and `warm` (unless empty).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,popcnt")]
 #[allow(clippy::too_many_arguments)]
 unsafe fn viscosity_chunk_avx512(
     ch: &Chunk,

@@ -451,10 +451,10 @@ impl Candidates {
     /// [`simd::cull_to_box`]).
     ///
     /// # Safety
-    /// AVX-512F.
+    /// AVX-512F and POPCNT (see `simd::avx512`).
     #[cfg(target_arch = "x86_64")]
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     unsafe fn cull_avx512(&mut self, lo: Vec3, hi: Vec3, h2: f32) {
         // SAFETY: AVX-512F as the caller promises; the gather left 32 slots
         // of spare capacity.
@@ -474,10 +474,10 @@ impl Candidates {
     /// [`simd::gather_runs`]).
     ///
     /// # Safety
-    /// AVX-512F.
+    /// AVX-512F and POPCNT (see `simd::avx512`).
     #[cfg(target_arch = "x86_64")]
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     unsafe fn gather_avx512(&mut self, soa: &Soa, runs: &[(u32, u32)]) {
         // SAFETY: AVX-512F as the caller promises; `Soa` arrays carry
         // `Soa::PAD` elements past their points.
@@ -957,9 +957,9 @@ fn record(
 /// kernel sums and the short copies inline (no call per particle or run).
 ///
 /// # Safety
-/// AVX-512F.
+/// AVX-512F and POPCNT (see `simd::avx512`).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,popcnt")]
 unsafe fn build_chunk_avx512(
     cx: &BuildCx<'_>,
     ch: &mut Chunk,

@@ -78,9 +78,9 @@ fn apply_chunk(
 /// vector sum is inlined (no call and register reset per particle).
 ///
 /// # Safety
-/// AVX-512F; the chunk's list indices lie inside `k`.
+/// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `k`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,popcnt")]
 unsafe fn apply_chunk_avx512(ch: &Chunk, local: &[Local], k: &[f32], out: &mut [Vec3], dt: f32) {
     // SAFETY: forwarded from the caller.
     apply_chunk(ch, local, k, out, dt, |p, ki| unsafe {
@@ -150,9 +150,9 @@ where
 /// [`rate_chunk`] compiled for AVX-512 as a whole (see [`apply_chunk_avx512`]).
 ///
 /// # Safety
-/// AVX-512F; the chunk's list indices lie inside `v`.
+/// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `v`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,popcnt")]
 unsafe fn rate_chunk_avx512<F>(
     ch: &Chunk,
     local: &[Local],

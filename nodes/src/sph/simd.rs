@@ -6,7 +6,10 @@
 //! depend on the number of threads (they differ from the scalar path in
 //! the last bits, as any reordered float sum does).
 
-/// Whether the AVX-512F loops can run on this CPU (detected once), unless
+/// Whether the AVX-512F loops can run on this CPU (detected once; they are
+/// compiled with POPCNT too, which every AVX-512 CPU has: the filters count
+/// their hits per block, and without it the count is a dozen shifts and
+/// adds), unless
 /// the environment variable `FERROFLOW_SPH_SCALAR` is set: then the scalar
 /// reference loops run everywhere (to test them on machines with AVX-512:
 /// `FERROFLOW_SPH_SCALAR=1 cargo test --release -p ferroflow-nodes sph`).
@@ -17,7 +20,9 @@ pub fn avx512() -> bool {
         let scalar = std::env::var_os("FERROFLOW_SPH_SCALAR").is_some();
         #[cfg(target_arch = "x86_64")]
         {
-            !scalar && std::arch::is_x86_feature_detected!("avx512f")
+            !scalar
+                && std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("popcnt")
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
@@ -79,9 +84,9 @@ mod x86 {
     /// outside `lanes` zero.
     ///
     /// # Safety
-    /// AVX-512F; `k + 16 <= a.len()` (the lists' padding, see `Pairs`).
+    /// AVX-512F and POPCNT (see `simd::avx512`); `k + 16 <= a.len()` (the lists' padding, see `Pairs`).
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     unsafe fn load_half(a: &[f16], k: usize, lanes: __mmask16) -> __m512 {
         debug_assert!(k + 16 <= a.len());
         // SAFETY: 16 elements (32 bytes) from k lie inside `a`, as promised.
@@ -96,9 +101,9 @@ mod x86 {
     /// Stores 16 lanes as half precision at `p` (round to nearest even).
     ///
     /// # Safety
-    /// AVX-512F; `p` valid for 16 writes.
+    /// AVX-512F and POPCNT (see `simd::avx512`); `p` valid for 16 writes.
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     unsafe fn store_half(p: *mut f16, v: __m512) {
         // SAFETY: forwarded from the caller.
         unsafe {
@@ -125,10 +130,10 @@ mod x86 {
     /// pass with seven), and the shuffles share their port with the work.
     ///
     /// # Safety
-    /// AVX-512F (a safe `target_feature` function: callers outside such
+    /// AVX-512F and POPCNT (see `simd::avx512`) (a safe `target_feature` function: callers outside such
     /// functions call it in `unsafe`).
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub fn hsum8(v: [__m512; 8]) -> [f32; 8] {
         // Lane k + k + 8: vector pairs (a, b) → [a0+a2, a1+a3, b0+b2, b1+b3]
         // by 128-bit lane.
@@ -172,7 +177,7 @@ mod x86 {
     /// # Safety
     /// AVX-512F, as [`hsum8`].
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub fn hsum(v: __m512) -> f32 {
         let a = _mm512_add_ps(v, _mm512_shuffle_f32x4::<0b11_10_11_10>(v, v));
         let b = _mm512_add_ps(a, _mm512_shuffle_f32x4::<0b01_01_01_01>(a, a));
@@ -186,9 +191,9 @@ mod x86 {
     /// (u32::MAX: none). Returns the number of hits, in candidate order.
     ///
     /// # Safety
-    /// The CPU must support AVX-512F; `hits` must hold `xs.len() + 16` slots.
+    /// The CPU must support AVX-512F and POPCNT; `hits` must hold `xs.len() + 16` slots.
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn select(
         xs: &[f32],
@@ -278,9 +283,9 @@ mod x86 {
     /// dropped: the lists come out the same.
     ///
     /// # Safety
-    /// AVX-512F.
+    /// AVX-512F and POPCNT (see `simd::avx512`).
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub unsafe fn cull_to_box(
         x: &mut Vec<f32>,
         y: &mut Vec<f32>,
@@ -362,10 +367,10 @@ mod x86 {
     /// every time. Returns the number appended.
     ///
     /// # Safety
-    /// AVX-512F; each array of `src` must hold 32 readable elements past the
+    /// AVX-512F and POPCNT (see `simd::avx512`); each array of `src` must hold 32 readable elements past the
     /// end of every run (padding).
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub unsafe fn gather_runs(
         src: [&[f32]; 3],
         runs: &[(u32, u32)],
@@ -433,10 +438,10 @@ mod x86 {
     /// use, so each has one call site and inlines.
     ///
     /// # Safety
-    /// The CPU must support AVX-512F; `hits` must hold `m + 16` slots;
+    /// The CPU must support AVX-512F and POPCNT; `hits` must hold `m + 16` slots;
     /// `out` is `Some` if `STORE`.
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub unsafe fn kernel_sums<const STORE: bool>(
         hits: &Hits,
         m: usize,
@@ -568,7 +573,7 @@ mod x86 {
     /// # Safety
     /// Every lane of `mask` must index inside `base`.
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     unsafe fn gather3(base: &[Vec3], idx3: __m512i, mask: __mmask16) -> (__m512, __m512, __m512) {
         let p = base.as_ptr() as *const f32;
         let z = _mm512_setzero_ps();
@@ -603,9 +608,9 @@ mod x86 {
     /// of the density rate, 1/s).
     ///
     /// # Safety
-    /// AVX-512F; every index of the list lies inside `v`.
+    /// AVX-512F and POPCNT (see `simd::avx512`); every index of the list lies inside `v`.
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
         let n = p.len();
         assert!(p.padded(), "pair arrays without their padding");
@@ -646,9 +651,9 @@ mod x86 {
     /// of the pressure acceleration, m/s²).
     ///
     /// # Safety
-    /// AVX-512F; every index of the list lies inside `kk`.
+    /// AVX-512F and POPCNT (see `simd::avx512`); every index of the list lies inside `kk`.
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     pub unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
         let n = p.len();
         assert!(p.padded(), "pair arrays without their padding");
@@ -685,10 +690,10 @@ mod x86 {
     /// and Σ_j v_ij·V_j ∇W_ij (see [`density_rate`]).
     ///
     /// # Safety
-    /// AVX-512F; every index of the list lies inside `x`, `v` and `kk`
+    /// AVX-512F and POPCNT (see `simd::avx512`); every index of the list lies inside `x`, `v` and `kk`
     /// (unless empty).
     #[inline]
-    #[target_feature(enable = "avx512f")]
+    #[target_feature(enable = "avx512f,popcnt")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn viscosity_sum(
         p: Pairs<'_>,

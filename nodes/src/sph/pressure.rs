@@ -32,29 +32,49 @@ pub struct SolveStats {
 }
 
 /// Applies the pressure acceleration of stiffness `k` over `dt`:
-/// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + 2 k_i Σ_b ψ_b ∇W_ib).
-pub fn apply_pressure(chunks: &[Chunk], local: &[Local], k: &[f32], v: &mut [Vec3], dt: f32) {
+/// v_i −= dt (Σ_j V_j (k_i + k_j) ∇W_ij + 2 k_i Σ_b ψ_b ∇W_ib), and adds
+/// k to `total` if given (a solve's summed stiffness: in the same pass,
+/// not in a serial loop after it).
+pub fn apply_pressure(
+    chunks: &[Chunk],
+    local: &[Local],
+    k: &[f32],
+    v: &mut [Vec3],
+    dt: f32,
+    total: Option<&mut [f32]>,
+) {
     // The lists index particles 0..n: the gathers below rely on k covering them.
     assert_eq!(v.len(), k.len());
     let parts = split_mut(chunks, v);
-    let avx512 = simd::avx512();
-    chunks.par_iter().zip(parts).for_each(|(ch, out)| {
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
-            // SAFETY: AVX-512F checked; list indices are particles of `k`.
-            unsafe { apply_chunk_avx512(ch, local, k, out, dt) };
-            return;
+    let totals: Vec<Option<&mut [f32]>> = match total {
+        Some(t) => {
+            assert_eq!(t.len(), k.len());
+            split_mut(chunks, t).into_iter().map(Some).collect()
         }
-        let _ = avx512;
-        apply_chunk(ch, local, k, out, dt, |p, ki| {
-            let mut a = Vec3::ZERO;
-            for n in 0..p.len() {
-                let (j, g) = p.get(n);
-                a += g * (ki + k[j]);
+        None => (0..chunks.len()).map(|_| None).collect(),
+    };
+    let avx512 = simd::avx512();
+    chunks
+        .par_iter()
+        .zip(parts)
+        .zip(totals)
+        .for_each(|((ch, out), total)| {
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                // SAFETY: AVX-512F checked; list indices are particles of `k`.
+                unsafe { apply_chunk_avx512(ch, local, k, out, total, dt) };
+                return;
             }
-            a
+            let _ = avx512;
+            apply_chunk(ch, local, k, out, total, dt, |p, ki| {
+                let mut a = Vec3::ZERO;
+                for n in 0..p.len() {
+                    let (j, g) = p.get(n);
+                    a += g * (ki + k[j]);
+                }
+                a
+            });
         });
-    });
 }
 
 /// One chunk of [`apply_pressure`], with the fluid sum `sum(pairs, k_i)`.
@@ -64,6 +84,7 @@ fn apply_chunk(
     local: &[Local],
     k: &[f32],
     out: &mut [Vec3],
+    mut total: Option<&mut [f32]>,
     dt: f32,
     sum: impl Fn(Pairs<'_>, f32) -> Vec3,
 ) {
@@ -71,6 +92,9 @@ fn apply_chunk(
         let ki = k[i];
         let a = local[i].grad_b * (2.0 * ki) + sum(ch.of(i), ki);
         out[i - ch.begin] -= a * dt;
+        if let Some(t) = total.as_deref_mut() {
+            t[i - ch.begin] += ki;
+        }
     }
 }
 
@@ -81,9 +105,16 @@ fn apply_chunk(
 /// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `k`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,popcnt")]
-unsafe fn apply_chunk_avx512(ch: &Chunk, local: &[Local], k: &[f32], out: &mut [Vec3], dt: f32) {
+unsafe fn apply_chunk_avx512(
+    ch: &Chunk,
+    local: &[Local],
+    k: &[f32],
+    out: &mut [Vec3],
+    total: Option<&mut [f32]>,
+    dt: f32,
+) {
     // SAFETY: forwarded from the caller.
-    apply_chunk(ch, local, k, out, dt, |p, ki| unsafe {
+    apply_chunk(ch, local, k, out, total, dt, |p, ki| unsafe {
         simd::pressure_sum(p, k, ki)
     });
 }
@@ -257,7 +288,7 @@ impl Dfsph {
                 *k *= s.warm_start;
             }
             if s.warm_start > 0.0 {
-                apply_pressure(chunks, local, kv, v, dt);
+                apply_pressure(chunks, local, kv, v, dt, None);
             }
         }
         let mut it = 0;
@@ -266,10 +297,7 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            apply_pressure(chunks, local, &self.dk, v, dt);
-            for (k, d) in kv.iter_mut().zip(&self.dk) {
-                *k += d;
-            }
+            apply_pressure(chunks, local, &self.dk, v, dt, Some(&mut *kv));
             it += 1;
             // This check may be the last (the solve may stop after it).
             let last = it >= s.min_iterations;
@@ -301,7 +329,7 @@ impl Dfsph {
                 *k *= s.warm_start;
             }
             if s.warm_start > 0.0 {
-                apply_pressure(chunks, local, kd, v, dt);
+                apply_pressure(chunks, local, kd, v, dt, None);
             }
         }
         let inv_dt2 = 1.0 / (dt * dt);
@@ -318,10 +346,7 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            apply_pressure(chunks, local, &self.dk, v, dt);
-            for (k, d) in kd.iter_mut().zip(&self.dk) {
-                *k += d;
-            }
+            apply_pressure(chunks, local, &self.dk, v, dt, Some(&mut *kd));
             it += 1;
         }
         SolveStats {

@@ -88,6 +88,15 @@ pub struct StepStats {
     pub phase_ms: [f64; 5],
 }
 
+/// What a substep leaves, for the step's report: Σ|v|² (m²/s²), max |v|²,
+/// particles outside the container.
+#[derive(Clone, Copy, Default)]
+struct EndState {
+    v2_sum: f64,
+    v2_max: f64,
+    outside: usize,
+}
+
 /// Volume per particle that makes the interior of a cubic lattice of
 /// spacing `s` sit exactly at rest density with this kernel, m³.
 pub fn lattice_volume(s: f64, kernel: &CubicSpline) -> f64 {
@@ -241,9 +250,11 @@ impl Solver {
     }
 
     /// Sorts the state along the z-order curve and rebuilds the neighbour
-    /// lists; for DFSPH with the divergence solve, applies its warm start
-    /// (`warm_start` × last stiffness) over `dt` in the same pass.
-    fn neighbours(&mut self, dt: f32, warm_start: f32) {
+    /// lists; scales the stiffness of the density and divergence solves by
+    /// their warm-start fractions `warm_kd` and `warm_kv` and, for DFSPH with
+    /// the divergence solve (`warm_kv` > 0), applies the divergence solve's
+    /// warm start over `dt` in the same pass.
+    fn neighbours(&mut self, dt: f32, warm_kd: f32, warm_kv: f32) {
         sort_by_cell(
             &self.grid,
             &self.x,
@@ -251,7 +262,7 @@ impl Solver {
             &mut self.cells,
             &mut self.perm,
         );
-        self.permute();
+        self.permute(warm_kd, warm_kv);
         make_chunks(&self.cells, &mut self.chunks);
         self.around.update(&self.grid, &self.cells, &self.boundary);
         self.local.resize(self.x.len(), Local::default());
@@ -265,22 +276,20 @@ impl Solver {
             self.volume as f32,
             &mut self.chunks,
             &mut self.local,
-            (warm_start > 0.0).then(|| {
-                self.kv.iter_mut().for_each(|k| *k *= warm_start);
-                WarmStart {
-                    k: &self.kv,
-                    v: &mut self.v,
-                    dt,
-                }
+            (warm_kv > 0.0).then(|| WarmStart {
+                k: &self.kv,
+                v: &mut self.v,
+                dt,
             }),
         );
     }
 
     /// Reorders the state into the sorted order `perm` (slot i takes old
-    /// element perm[i]) and fills the positions' struct-of-arrays copy, in
-    /// one parallel pass (one wake-up of the pool instead of eight, and no
-    /// buffers allocated per substep).
-    fn permute(&mut self) {
+    /// element perm[i]), scaling the stiffness kd and kv by `wd` and `wv`,
+    /// and fills the positions' struct-of-arrays copy, in one parallel pass
+    /// (one wake-up of the pool instead of eight, and no buffers allocated
+    /// per substep).
+    fn permute(&mut self, wd: f32, wv: f32) {
         let n = self.x.len();
         self.tmp3.resize(n, Vec3::ZERO);
         self.tmp3b.resize(n, Vec3::ZERO);
@@ -306,8 +315,8 @@ impl Solver {
                     let p = perm[c * C + k] as usize;
                     px[k] = x[p];
                     pv[k] = v[p];
-                    pkd[k] = kd[p];
-                    pkv[k] = kv[p];
+                    pkd[k] = kd[p] * wd;
+                    pkv[k] = kv[p] * wv;
                     pid[k] = id[p];
                     (sx[k], sy[k], sz[k]) = (x[p].x, x[p].y, x[p].z);
                 }
@@ -336,31 +345,24 @@ impl Solver {
             substeps,
             ..Default::default()
         };
+        let mut end = EndState::default();
         for _ in 0..substeps {
-            self.substep(h as f32, inputs, external, &mut stats);
+            end = self.substep(h as f32, inputs, external, &mut stats);
         }
-        // Kinetic energy and max speed, summed in a fixed order.
-        let (e, vm) = self
-            .v
-            .par_chunks(4096)
-            .map(|c| {
-                c.iter().fold((0.0f64, 0.0f64), |(e, m), v| {
-                    let s = v.length_squared() as f64;
-                    (e + s, m.max(s))
-                })
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold((0.0, 0.0), |(a, b), (e, m)| (a + e, f64::max(b, m)));
-        stats.kinetic_energy = 0.5 * self.mass() * e;
-        let c = self.container;
-        stats.outside = self.x.par_iter().filter(|x| !c.contains(**x)).count();
-        stats.max_velocity = vm.sqrt();
+        stats.kinetic_energy = 0.5 * self.mass() * end.v2_sum;
+        stats.outside = end.outside;
+        stats.max_velocity = end.v2_max.sqrt();
         self.last_vmax = stats.max_velocity;
         stats
     }
 
-    fn substep(&mut self, dt: f32, inputs: &StepInputs, external: &[Vec3], stats: &mut StepStats) {
+    fn substep(
+        &mut self,
+        dt: f32,
+        inputs: &StepInputs,
+        external: &[Vec3],
+        stats: &mut StepStats,
+    ) -> EndState {
         let st = self.settings;
         let mut clock = std::time::Instant::now();
         let mut lap = |slot: usize, stats: &mut StepStats| {
@@ -376,14 +378,15 @@ impl Solver {
             warm_applied: false,
         };
         let divergence = st.scheme == Scheme::Dfsph && st.divergence_solve;
-        // The divergence solve's warm start rides along with the list build.
+        // The density solve's warm start rides along with the forces.
+        let fused_warm = st.scheme == Scheme::Dfsph;
+        // The solves' warm-start scaling rides along with the sort, the
+        // divergence solve's warm start with the list build.
+        let warm = solve(0.0).warm_start;
         self.neighbours(
             dt,
-            if divergence {
-                solve(0.0).warm_start
-            } else {
-                0.0
-            },
+            if fused_warm { warm } else { 1.0 },
+            if divergence { warm } else { 0.0 },
         );
         lap(0, stats);
         let n = self.x.len();
@@ -428,12 +431,6 @@ impl Solver {
             xsph: inputs.xsph as f32,
         };
         self.tmp3.resize(n, Vec3::ZERO);
-        // The density solve's warm start rides along with the forces.
-        let fused_warm = st.scheme == Scheme::Dfsph;
-        if fused_warm {
-            let w = solve(0.0).warm_start;
-            self.kd.iter_mut().for_each(|k| *k *= w);
-        }
         let warm: &[f32] = if fused_warm { &self.kd } else { &[] };
         // Surface normals (for surface tension) depend on the positions only:
         // found before the divergence solve, whose last check may carry the
@@ -510,31 +507,45 @@ impl Solver {
             }
             Scheme::Wcsph => {
                 wcsph_stiffness(&self.local, st.sound_speed as f32, &mut self.kd);
-                apply_pressure(&self.chunks, &self.local, &self.kd, &mut self.v, dt);
+                apply_pressure(&self.chunks, &self.local, &self.kd, &mut self.v, dt, None);
             }
         }
 
         lap(3, stats);
-        // Positions (symplectic Euler), with the wall as a safety net.
+        // Positions (symplectic Euler), with the wall as a safety net; and
+        // what the step reports of the state it ends in, in the same pass.
         let c = self.container;
         let band = (0.25 * st.spacing) as f32;
-        let (crossed, contacts): (usize, usize) = self
+        let parts: Vec<(usize, usize, EndState)> = self
             .x
             .par_chunks_mut(4096)
             .zip(self.v.par_chunks_mut(4096))
             .map(|(xs, vs)| {
                 let (mut crossed, mut hit) = (0, 0);
+                let mut end = EndState::default();
                 for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
                     *x += *v * dt;
                     crossed += !c.contains(*x) as usize;
                     hit += c.collide(x, v, band) as usize;
+                    let s = v.length_squared() as f64;
+                    end.v2_sum += s;
+                    end.v2_max = end.v2_max.max(s);
+                    end.outside += !c.contains(*x) as usize;
                 }
-                (crossed, hit)
+                (crossed, hit, end)
             })
-            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
-        stats.wall_crossings += crossed;
-        stats.wall_contacts += contacts;
+            .collect();
+        // Summed in chunk order: independent of thread scheduling.
+        let mut end = EndState::default();
+        for (crossed, hit, e) in parts {
+            stats.wall_crossings += crossed;
+            stats.wall_contacts += hit;
+            end.v2_sum += e.v2_sum;
+            end.v2_max = end.v2_max.max(e.v2_max);
+            end.outside += e.outside;
+        }
         lap(4, stats);
+        end
     }
 
     /// Writes the state in external order.

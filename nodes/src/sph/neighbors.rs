@@ -206,6 +206,11 @@ pub struct Chunk {
     /// (v_ij·g_ij) c_ij g_ij ∝ s_ij vanishes (the clamp acts above
     /// r = 0.997 h and changes only such vanishing terms).
     pub cv: Vec<f16>,
+    /// Σ max(ρ_i/ρ0 − 1, 0) over the chunk's particles, in particle order
+    /// (the density error's share of the chunk, found with the densities).
+    pub compression: f64,
+    /// The largest ρ_i/ρ0 − 1 in the chunk.
+    pub compression_max: f64,
 }
 
 /// The largest |c_ij| kept (see [`Chunk::cv`]): the largest finite f16.
@@ -282,6 +287,8 @@ impl Chunk {
 
     /// Empties the lists, leaving the padding.
     fn clear(&mut self) {
+        self.compression = 0.0;
+        self.compression_max = f64::NEG_INFINITY;
         self.offsets.clear();
         self.nbr.clear();
         for g in self.g_mut() {
@@ -926,6 +933,9 @@ fn record(
     ch.offsets.push(end);
     // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
     // (walls mirror the pressure, see `pressure`).
+    let e = rho as f64 - 1.0;
+    ch.compression += e.max(0.0);
+    ch.compression_max = ch.compression_max.max(e);
     let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
     out[i - ch.begin] = Local {
         density: rho,

@@ -390,20 +390,13 @@ impl Solver {
         );
         lap(0, stats);
         let n = self.x.len();
-        // Density error of the current positions.
+        // Density error of the current positions (found with the
+        // densities), summed in chunk order.
         let (sum, max) = self
-            .local
-            .par_chunks(4096)
-            .map(|c| {
-                c.iter().fold((0.0f64, f64::NEG_INFINITY), |(s, m), l| {
-                    let e = l.density as f64 - 1.0;
-                    (s + e.max(0.0), m.max(e))
-                })
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold((0.0, f64::NEG_INFINITY), |(a, b), (s, m)| {
-                (a + s, f64::max(b, m))
+            .chunks
+            .iter()
+            .fold((0.0, f64::NEG_INFINITY), |(a, b), c| {
+                (a + c.compression, f64::max(b, c.compression_max))
             });
         stats.density_error = sum / n as f64;
         stats.density_error_max = max;

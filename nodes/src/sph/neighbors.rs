@@ -139,8 +139,8 @@ pub struct CellIndex {
     pub start: Vec<u32>,
 }
 
-/// Sorts positions into cell order: fills `keys` and `cells`, and returns
-/// in `perm` the old index of each new slot (a stable counting sort, O(n)).
+/// Sorts positions into cell order: fills `keys` (see [`cell_keys`]) and
+/// `cells`, and returns in `perm` the old index of each new slot.
 pub fn sort_by_cell(
     grid: &Grid,
     x: &[Vec3],
@@ -148,8 +148,25 @@ pub fn sort_by_cell(
     cells: &mut CellIndex,
     perm: &mut Vec<u32>,
 ) {
-    keys.clear();
-    keys.par_extend(x.par_iter().map(|p| grid.rank(*p)));
+    cell_keys(grid, x, keys);
+    sort_keys(grid, keys, cells, perm);
+}
+
+/// The z-order rank of the cell of each position, into `keys`.
+pub fn cell_keys(grid: &Grid, x: &[Vec3], keys: &mut Vec<u32>) {
+    keys.resize(x.len(), 0);
+    keys.par_chunks_mut(4096)
+        .zip(x.par_chunks(4096))
+        .for_each(|(k, x)| {
+            for (k, p) in k.iter_mut().zip(x) {
+                *k = grid.rank(*p);
+            }
+        });
+}
+
+/// Sorts by the cell ranks `keys` (of `grid`): fills `cells`, and returns
+/// in `perm` the old index of each new slot (a stable counting sort, O(n)).
+pub fn sort_keys(grid: &Grid, keys: &[u32], cells: &mut CellIndex, perm: &mut Vec<u32>) {
     let nc = grid.cells();
     cells.start.clear();
     cells.start.resize(nc + 1, 0);
@@ -161,7 +178,7 @@ pub fn sort_by_cell(
     }
     let mut cursor: Vec<u32> = cells.start[..nc].to_vec();
     perm.clear();
-    perm.resize(x.len(), 0);
+    perm.resize(keys.len(), 0);
     for (i, &k) in keys.iter().enumerate() {
         let c = &mut cursor[k as usize];
         perm[*c as usize] = i as u32;

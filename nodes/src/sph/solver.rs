@@ -9,8 +9,8 @@ use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
-    Around, BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, make_chunks,
-    sort_by_cell,
+    Around, BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, cell_keys,
+    make_chunks, sort_keys,
 };
 use super::pressure::{Dfsph, SolveSettings, apply_pressure, divergence_rates, wcsph_stiffness};
 
@@ -144,8 +144,10 @@ pub struct Solver {
     /// Stiffness of the density and divergence solves (warm start), m²/s².
     kd: Vec<f32>,
     kv: Vec<f32>,
-    // Scratch.
+    /// Cell rank of each particle of `x` as it is now (found by the
+    /// integration for the next sort), or empty when not known.
     keys: Vec<u32>,
+    // Scratch.
     cells: CellIndex,
     around: Around,
     perm: Vec<u32>,
@@ -255,13 +257,14 @@ impl Solver {
     /// the divergence solve (`warm_kv` > 0), applies the divergence solve's
     /// warm start over `dt` in the same pass.
     fn neighbours(&mut self, dt: f32, warm_kd: f32, warm_kv: f32) {
-        sort_by_cell(
-            &self.grid,
-            &self.x,
-            &mut self.keys,
-            &mut self.cells,
-            &mut self.perm,
-        );
+        // The last substep's integration found the keys of the positions
+        // it wrote; else (the first substep) they are found here.
+        if self.keys.len() != self.x.len() {
+            cell_keys(&self.grid, &self.x, &mut self.keys);
+        }
+        sort_keys(&self.grid, &self.keys, &mut self.cells, &mut self.perm);
+        // The keys are those of the old order: stale from here on.
+        self.keys.clear();
         self.permute(warm_kd, warm_kv);
         make_chunks(&self.cells, &mut self.chunks);
         self.around.update(&self.grid, &self.cells, &self.boundary);
@@ -505,21 +508,26 @@ impl Solver {
         }
 
         lap(3, stats);
-        // Positions (symplectic Euler), with the wall as a safety net; and
-        // what the step reports of the state it ends in, in the same pass.
+        // Positions (symplectic Euler), with the wall as a safety net; in
+        // the same pass, the cell keys of the next sort and what the step
+        // reports of the state it ends in.
         let c = self.container;
         let band = (0.25 * st.spacing) as f32;
+        let grid = &self.grid;
+        self.keys.resize(n, 0);
         let parts: Vec<(usize, usize, EndState)> = self
             .x
             .par_chunks_mut(4096)
             .zip(self.v.par_chunks_mut(4096))
-            .map(|(xs, vs)| {
+            .zip(self.keys.par_chunks_mut(4096))
+            .map(|((xs, vs), ks)| {
                 let (mut crossed, mut hit) = (0, 0);
                 let mut end = EndState::default();
-                for (x, v) in xs.iter_mut().zip(vs.iter_mut()) {
+                for ((x, v), k) in xs.iter_mut().zip(vs.iter_mut()).zip(ks) {
                     *x += *v * dt;
                     crossed += !c.contains(*x) as usize;
                     hit += c.collide(x, v, band) as usize;
+                    *k = grid.rank(*x);
                     let s = v.length_squared() as f64;
                     end.v2_sum += s;
                     end.v2_max = end.v2_max.max(s);

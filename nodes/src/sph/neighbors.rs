@@ -194,10 +194,18 @@ pub struct Chunk {
     pub end: usize,
     cell_begin: u32,
     cell_end: u32,
-    /// `offsets[i - begin]..offsets[i - begin + 1]` index `nbr` and `g*` for particle i.
+    /// `offsets[i - begin]..offsets[i - begin + 1]` index the neighbours and
+    /// `g*` of particle i.
     pub offsets: Vec<u32>,
-    /// Fluid neighbour indices (sorted order), self excluded.
+    /// Fluid neighbour indices (sorted order), self excluded, as 16-bit
+    /// offsets from `base` (`narrow`, ending in [`Chunk::PAD`] zeros) or
+    /// whole in `nbr` (a chunk whose candidates span more than
+    /// [`Chunk::NARROW_SPAN`] indices). The lists are streamed seven times a
+    /// substep: 10–12 B per pair instead of 12–14 B.
+    pub nbr16: Vec<u16>,
     pub nbr: Vec<u32>,
+    pub base: u32,
+    pub narrow: bool,
     /// The pair's kernel gradient V_j ∇W_ij = V_j (x_i − x_j) (dW/dr)/r, 1/m,
     /// by component (struct of arrays). Stored whole, not as the scalar
     /// (dW/dr)/r, so the pressure passes stream it instead of gathering
@@ -233,13 +241,26 @@ pub struct Chunk {
 /// The largest |c_ij| kept (see [`Chunk::cv`]): the largest finite f16.
 pub const CV_MAX: f32 = 65504.0;
 
-/// One particle's neighbours and pair gradients (see [`Chunk`]): `nbr` is
+/// Neighbour indices of one particle (see [`Chunk::nbr16`]).
+#[derive(Clone, Copy)]
+pub enum Index<'a> {
+    /// `len` offsets from `base`; `rel` runs at least [`Chunk::PAD`]
+    /// entries past them.
+    Narrow {
+        rel: &'a [u16],
+        len: usize,
+        base: u32,
+    },
+    Wide(&'a [u32]),
+}
+
+/// One particle's neighbours and pair gradients (see [`Chunk`]): `idx` is
 /// the list; `gx`, `gy`, `gz` and `cv` start at the same pair and run at
 /// least [`Chunk::PAD`] entries past its end (the next particles' pairs or
 /// the chunk's zero padding), so blocks of 16 load without masks.
 #[derive(Clone, Copy)]
 pub struct Pairs<'a> {
-    pub nbr: &'a [u32],
+    pub idx: Index<'a>,
     pub gx: &'a [f16],
     pub gy: &'a [f16],
     pub gz: &'a [f16],
@@ -250,20 +271,35 @@ impl Pairs<'_> {
     /// Number of neighbours.
     #[inline(always)]
     pub fn len(&self) -> usize {
-        self.nbr.len()
+        match self.idx {
+            Index::Narrow { len, .. } => len,
+            Index::Wide(w) => w.len(),
+        }
+    }
+
+    /// The index of neighbour `k` (< `len()`).
+    #[inline(always)]
+    pub fn index(&self, k: usize) -> usize {
+        match self.idx {
+            Index::Narrow { rel, len, base } => {
+                assert!(k < len);
+                base as usize + rel[k] as usize
+            }
+            Index::Wide(w) => w[k] as usize,
+        }
     }
 
     /// Whether there are none.
     #[inline(always)]
     pub fn is_empty(&self) -> bool {
-        self.nbr.is_empty()
+        self.len() == 0
     }
 
     /// Neighbour `k`: its index and V_j ∇W_ij.
     #[inline(always)]
     pub fn get(&self, k: usize) -> (usize, Vec3) {
         (
-            self.nbr[k] as usize,
+            self.index(k),
             Vec3::new(
                 self.gx[k].to_f32(),
                 self.gy[k].to_f32(),
@@ -275,8 +311,12 @@ impl Pairs<'_> {
     /// Whether the pair arrays run [`Chunk::PAD`] entries past the list.
     #[inline(always)]
     pub fn padded(&self) -> bool {
-        let m = self.nbr.len() + Chunk::PAD;
-        self.gx.len() >= m && self.gy.len() >= m && self.gz.len() >= m && self.cv.len() >= m
+        let m = self.len() + Chunk::PAD;
+        let idx = match self.idx {
+            Index::Narrow { rel, .. } => rel.len() >= m,
+            Index::Wide(_) => true,
+        };
+        idx && self.gx.len() >= m && self.gy.len() >= m && self.gz.len() >= m && self.cv.len() >= m
     }
 }
 
@@ -284,6 +324,9 @@ impl Chunk {
     /// Zeros at the end of each `g*` and `cv` array: a 16-wide block that
     /// starts inside a list stays inside the array.
     pub const PAD: usize = 15;
+
+    /// The most indices a chunk's 16-bit offsets cover.
+    pub const NARROW_SPAN: u32 = 1 << 16;
 
     /// Neighbours and pair gradients of particle `i` (which must be in this
     /// chunk and have its list built).
@@ -294,7 +337,15 @@ impl Chunk {
         let e = self.gx.len();
         debug_assert!(e >= b + Self::PAD);
         Pairs {
-            nbr: &self.nbr[a..b],
+            idx: if self.narrow {
+                Index::Narrow {
+                    rel: &self.nbr16[a..self.nbr16.len()],
+                    len: b - a,
+                    base: self.base,
+                }
+            } else {
+                Index::Wide(&self.nbr[a..b])
+            },
             gx: &self.gx[a..e],
             gy: &self.gy[a..e],
             gz: &self.gz[a..e],
@@ -302,12 +353,17 @@ impl Chunk {
         }
     }
 
-    /// Empties the lists, leaving the padding.
-    fn clear(&mut self) {
+    /// Empties the lists, leaving the padding; the neighbours will be
+    /// indices in `lo..hi`, stored narrow if they can be.
+    fn clear(&mut self, lo: u32, hi: u32) {
         self.compression = 0.0;
         self.compression_max = f64::NEG_INFINITY;
         self.offsets.clear();
         self.nbr.clear();
+        self.nbr16.clear();
+        self.nbr16.resize(Self::PAD, 0);
+        self.base = lo;
+        self.narrow = hi.saturating_sub(lo) <= Self::NARROW_SPAN;
         for g in self.g_mut() {
             g.clear();
             g.resize(Self::PAD, f16::ZERO);
@@ -319,8 +375,16 @@ impl Chunk {
         [&mut self.gx, &mut self.gy, &mut self.gz, &mut self.cv]
     }
 
-    /// Appends one pair's V_j ∇W_ij and c_ij (scalar path), keeping the padding.
-    fn push_pair(&mut self, g: Vec3, cv: f32) {
+    /// Appends one pair: neighbour j, V_j ∇W_ij and c_ij (scalar path),
+    /// keeping the padding.
+    fn push_pair(&mut self, j: u32, g: Vec3, cv: f32) {
+        if self.narrow {
+            let n = self.nbr16.len() - Self::PAD;
+            self.nbr16[n] = (j - self.base) as u16;
+            self.nbr16.push(0);
+        } else {
+            self.nbr.push(j);
+        }
         let cv = cv.clamp(-CV_MAX, CV_MAX);
         for (a, v) in self.g_mut().into_iter().zip([g.x, g.y, g.z, cv]) {
             let n = a.len() - Self::PAD;
@@ -445,6 +509,14 @@ pub fn split_mut<'a, T>(chunks: &[Chunk], mut data: &'a mut [T]) -> Vec<&'a mut 
     out
 }
 
+/// [`split_mut`] of `data` if given, else one `None` per chunk.
+pub fn split_opt<'a, T>(chunks: &[Chunk], data: Option<&'a mut [T]>) -> Vec<Option<&'a mut [T]>> {
+    match data {
+        Some(d) => split_mut(chunks, d).into_iter().map(Some).collect(),
+        None => (0..chunks.len()).map(|_| None).collect(),
+    }
+}
+
 /// Candidate positions gathered from the 27 cells around one cell, as
 /// struct of arrays so the distance filter runs without branches.
 #[derive(Default)]
@@ -560,7 +632,11 @@ fn select_fluid_avx512(
             i as u32,
             h2,
             hits,
-            Some(&mut ch.nbr),
+            if ch.narrow {
+                simd::IndexOut::Narrow(&mut ch.nbr16, ch.base)
+            } else {
+                simd::IndexOut::Wide(&mut ch.nbr)
+            },
         )
     }
 }
@@ -586,7 +662,17 @@ fn finish_sums_avx512(
     unsafe {
         let (rho_f, gsum, sq) = simd::kernel_sums::<true>(hits, m, cf, Some(ch.g_mut()));
         // Walls: their sums only.
-        let mb = simd::select(&bc.x, &bc.y, &bc.z, &bc.idx, xi, u32::MAX, h2, hits, None);
+        let mb = simd::select(
+            &bc.x,
+            &bc.y,
+            &bc.z,
+            &bc.idx,
+            xi,
+            u32::MAX,
+            h2,
+            hits,
+            simd::IndexOut::None,
+        );
         let (rho_b, gb, _) = if mb > 0 {
             simd::kernel_sums::<false>(hits, mb, cw, None)
         } else {
@@ -628,14 +714,14 @@ pub fn build_lists(
     let h2 = kernel.h() * kernel.h();
     let parts = split_mut(chunks, local);
     let (kw, dt) = warm.as_ref().map_or((&[][..], 0.0), |w| (w.k, w.dt));
-    let vparts: Vec<Option<&mut [Vec3]>> = match warm {
-        Some(w) => {
+    let vparts = split_opt(
+        chunks,
+        warm.map(|w| {
             // Lists index particles 0..n: the gathers rely on k covering them.
             assert!(w.k.len() == x.len() && w.v.len() == x.len());
-            split_mut(chunks, w.v).into_iter().map(Some).collect()
-        }
-        None => (0..chunks.len()).map(|_| None).collect(),
-    };
+            w.v
+        }),
+    );
     let avx512 = simd::avx512();
     let h = kernel.h();
     let consts = |v: f32| simd::SplineConsts {
@@ -818,7 +904,20 @@ fn build_chunk(
         kw,
         dt,
     } = *cx;
-    ch.clear();
+    // The candidates' index range: from the first run of the first cell
+    // with particles to the last run of the last.
+    let (mut lo, mut hi) = (u32::MAX, 0);
+    for c in ch.cell_begin..ch.cell_end {
+        if cells.start[c as usize] == cells.start[c as usize + 1] {
+            continue;
+        }
+        let (ranks, _) = around.of(c);
+        if let (Some(a), Some(b)) = (ranks.first(), ranks.last()) {
+            lo = lo.min(cells.start[a.0 as usize]);
+            hi = hi.max(cells.start[b.1 as usize]);
+        }
+    }
+    ch.clear(lo.min(hi), hi);
     ch.offsets.push(0);
     let mut fc = Candidates::default();
     let mut bc = Candidates::default();
@@ -905,8 +1004,8 @@ fn build_chunk(
                 let g = d * gs;
                 gsum += g;
                 sq += g.length_squared();
-                ch.nbr.push(j);
                 ch.push_pair(
+                    j,
                     g,
                     if gs != 0.0 {
                         1.0 / (gs * (d.length_squared() + VISCOSITY_EPS * h2))
@@ -1009,6 +1108,85 @@ mod tests {
     }
 
     #[test]
+    fn wide_and_narrow_lists_match_brute_force() {
+        // 150,000 points: chunks at the z-order seams (z = 1/2 above all)
+        // have candidates more than 65,536 indices apart and keep whole
+        // indices; the others 16-bit offsets. Both must give the same lists.
+        let mut s = 777u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let x: Vec<Vec3> = (0..150_000)
+            .map(|_| Vec3::new(rnd(), rnd(), rnd()))
+            .collect();
+        let h = 0.02;
+        let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
+        let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
+        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
+        let xs: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
+        let mut chunks = Vec::new();
+        make_chunks(&cells, &mut chunks);
+        let boundary = BoundarySet::new(&grid, vec![Vec3::splat(0.5)], 1e-6);
+        let mut local = vec![Local::default(); xs.len()];
+        let mut around = Around::default();
+        around.update(&grid, &cells, &boundary);
+        let k = CubicSpline::new(h);
+        build_lists(
+            &around,
+            &cells,
+            &xs,
+            &Soa::new(&xs),
+            &boundary,
+            &k,
+            h * h * h / 8.0,
+            &mut chunks,
+            &mut local,
+            None,
+        );
+        let wide = chunks.iter().filter(|c| !c.narrow).count();
+        assert!(
+            wide > 0 && wide < chunks.len(),
+            "{wide} of {} chunks wide",
+            chunks.len()
+        );
+        let mut checked = [0usize; 2];
+        // A velocity field, for the vector passes' reading of both kinds.
+        let v: Vec<Vec3> = xs.iter().map(|p| Vec3::new(p.y, -p.x, p.z * p.z)).collect();
+        for ch in &chunks {
+            for i in (ch.begin..ch.end).step_by(41) {
+                let p = ch.of(i);
+                #[cfg(target_arch = "x86_64")]
+                if simd::avx512() {
+                    // SAFETY: AVX-512F and POPCNT checked; indices are particles of v.
+                    let got = unsafe { simd::density_rate(p, &v, v[i]) };
+                    let (mut want, mut scale) = (0.0f32, 0.0f32);
+                    for k in 0..p.len() {
+                        let (j, g) = p.get(k);
+                        want += (v[i] - v[j]).dot(g);
+                        scale += ((v[i] - v[j]) * g).abs().element_sum();
+                    }
+                    assert!(
+                        (got - want).abs() <= 1e-5 * scale.max(1e-30),
+                        "particle {i}: rate {got} vs {want} (narrow: {})",
+                        ch.narrow
+                    );
+                }
+                let mut got: Vec<usize> = (0..p.len()).map(|k| p.index(k)).collect();
+                got.sort();
+                let want: Vec<usize> = (0..xs.len())
+                    .filter(|&j| j != i && (xs[i] - xs[j]).length_squared() < h * h)
+                    .collect();
+                assert_eq!(got, want, "particle {i} (narrow: {})", ch.narrow);
+                checked[ch.narrow as usize] += 1;
+            }
+        }
+        assert!(checked[0] > 20 && checked[1] > 1000, "{checked:?}");
+    }
+
+    #[test]
     fn lists_match_brute_force() {
         // Pseudo-random points (a fixed LCG) in a unit box.
         let mut s = 12345u64;
@@ -1084,7 +1262,8 @@ mod tests {
         let mut walls_seen = 0;
         for ch in &chunks {
             for i in ch.begin..ch.end {
-                let mut got: Vec<u32> = ch.of(i).nbr.to_vec();
+                let p = ch.of(i);
+                let mut got: Vec<u32> = (0..p.len()).map(|k| p.index(k) as u32).collect();
                 got.sort();
                 let want: Vec<u32> = near(&xs, i)
                     .into_iter()

@@ -14,7 +14,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::neighbors::{Chunk, Local, Pairs, split_mut};
+use super::neighbors::{Chunk, Local, Pairs, split_mut, split_opt};
 use super::simd;
 
 /// The divergence solve leaves particles with fewer neighbours (fluid and
@@ -46,13 +46,7 @@ pub fn apply_pressure(
     // The lists index particles 0..n: the gathers below rely on k covering them.
     assert_eq!(v.len(), k.len());
     let parts = split_mut(chunks, v);
-    let totals: Vec<Option<&mut [f32]>> = match total {
-        Some(t) => {
-            assert_eq!(t.len(), k.len());
-            split_mut(chunks, t).into_iter().map(Some).collect()
-        }
-        None => (0..chunks.len()).map(|_| None).collect(),
-    };
+    let totals = split_opt(chunks, total.inspect(|t| assert_eq!(t.len(), k.len())));
     let avx512 = simd::avx512();
     chunks
         .par_iter()

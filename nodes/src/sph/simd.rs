@@ -54,6 +54,17 @@ impl Hits {
     }
 }
 
+/// Where [`select`] appends the indices of its hits: nowhere, whole, or as
+/// 16-bit offsets from a base written over a list's [`Chunk::PAD`] zeros
+/// (which it restores after them; see `Chunk::nbr16`).
+///
+/// [`Chunk::PAD`]: super::neighbors::Chunk::PAD
+pub enum IndexOut<'a> {
+    None,
+    Wide(&'a mut Vec<u32>),
+    Narrow(&'a mut Vec<u16>, u32),
+}
+
 /// Kernel constants of the cubic spline as the vector loops need them.
 #[derive(Clone, Copy)]
 pub struct SplineConsts {
@@ -74,8 +85,8 @@ pub use x86::*;
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::super::neighbors::{CV_MAX, Chunk, Pairs};
-    use super::{Hits, SplineConsts};
+    use super::super::neighbors::{CV_MAX, Chunk, Index, Pairs};
+    use super::{Hits, IndexOut, SplineConsts};
     use glam::Vec3;
     use half::f16;
     use std::arch::x86_64::*;
@@ -111,6 +122,32 @@ mod x86 {
                 p as *mut __m256i,
                 _mm512_cvtps_ph::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(v),
             )
+        }
+    }
+
+    /// The neighbour indices `k..k + 16` of a list, lanes outside `lanes` zero.
+    ///
+    /// # Safety
+    /// AVX-512F and POPCNT (see `simd::avx512`); lanes of `lanes` lie in
+    /// the list, and a narrow list runs 16 entries past `k` (its padding,
+    /// see `Pairs::padded`).
+    #[inline]
+    #[target_feature(enable = "avx512f,popcnt")]
+    unsafe fn load_index(p: &Pairs<'_>, k: usize, lanes: __mmask16) -> __m512i {
+        // SAFETY: as the caller promises.
+        unsafe {
+            match p.idx {
+                Index::Narrow { rel, base, .. } => {
+                    debug_assert!(k + 16 <= rel.len());
+                    let r = _mm256_loadu_si256(rel.as_ptr().add(k) as *const __m256i);
+                    _mm512_maskz_add_epi32(
+                        lanes,
+                        _mm512_cvtepu16_epi32(r),
+                        _mm512_set1_epi32(base as i32),
+                    )
+                }
+                Index::Wide(w) => _mm512_maskz_loadu_epi32(lanes, w.as_ptr().add(k) as *const i32),
+            }
         }
     }
 
@@ -204,19 +241,34 @@ mod x86 {
         own: u32,
         h2: f32,
         hits: &mut Hits,
-        mut idx_out: Option<&mut Vec<u32>>,
+        mut idx_out: IndexOut<'_>,
     ) -> usize {
         let n = xs.len();
         assert!(ys.len() == n && zs.len() == n && ids.len() == n);
         assert!(hits.dx.len() >= n + 16);
         assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16);
-        let io = match idx_out.as_deref_mut() {
-            Some(o) => {
+        let (io, io16, vbase) = match &mut idx_out {
+            IndexOut::Wide(o) => {
                 o.reserve(n + 16);
-                o.as_mut_ptr().wrapping_add(o.len()) as *mut i32
+                (
+                    o.as_mut_ptr().wrapping_add(o.len()) as *mut i32,
+                    std::ptr::null_mut(),
+                    0,
+                )
             }
-            None => std::ptr::null_mut(),
+            IndexOut::Narrow(o, base) => {
+                assert!(o.len() >= Chunk::PAD);
+                o.reserve(n + 32);
+                let at = o.len() - Chunk::PAD;
+                (
+                    std::ptr::null_mut(),
+                    o.as_mut_ptr().wrapping_add(at) as *mut __m256i,
+                    *base,
+                )
+            }
+            IndexOut::None => (std::ptr::null_mut(), std::ptr::null_mut(), 0),
         };
+        let vbase = _mm512_set1_epi32(vbase as i32);
         let (px, py, pz) = (
             _mm512_set1_ps(p.x),
             _mm512_set1_ps(p.y),
@@ -264,13 +316,32 @@ mod x86 {
                 if !io.is_null() {
                     _mm512_storeu_epi32(io.add(m), _mm512_maskz_compress_epi32(mask, id));
                 }
+                if !io16.is_null() {
+                    let rel = _mm512_sub_epi32(_mm512_maskz_compress_epi32(mask, id), vbase);
+                    _mm256_storeu_si256(
+                        (io16 as *mut u16).add(m) as *mut __m256i,
+                        _mm512_cvtepi32_epi16(rel),
+                    );
+                }
                 m += mask.count_ones() as usize;
             }
             k += 16;
         }
-        if let Some(o) = idx_out {
+        match idx_out {
             // SAFETY: m ≤ n indices were written into the reserved capacity.
-            unsafe { o.set_len(o.len() + m) };
+            IndexOut::Wide(o) => unsafe { o.set_len(o.len() + m) },
+            IndexOut::Narrow(o, _) => {
+                // SAFETY: the blocks wrote from the old padding on; 16 zeros
+                // after the m offsets restore it, inside the n + 32 reserved.
+                unsafe {
+                    _mm256_storeu_si256(
+                        (io16 as *mut u16).add(m) as *mut __m256i,
+                        _mm256_setzero_si256(),
+                    );
+                    o.set_len(o.len() + m);
+                }
+            }
+            IndexOut::None => {}
         }
         m
     }
@@ -626,7 +697,7 @@ mod x86 {
             // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
+                let j = load_index(&p, k, lanes);
                 let gx = load_half(p.gx, k, lanes);
                 let gy = load_half(p.gy, k, lanes);
                 let gz = load_half(p.gz, k, lanes);
@@ -669,7 +740,7 @@ mod x86 {
             // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
+                let j = load_index(&p, k, lanes);
                 let kj = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), lanes, j, kk.as_ptr());
                 let s = _mm512_add_ps(vki, kj);
                 ax = _mm512_add_ps(ax, _mm512_mul_ps(load_half(p.gx, k, lanes), s));
@@ -721,7 +792,7 @@ mod x86 {
             // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let j = _mm512_maskz_loadu_epi32(lanes, p.nbr.as_ptr().add(k) as *const i32);
+                let j = load_index(&p, k, lanes);
                 let j3 = _mm512_add_epi32(j, _mm512_add_epi32(j, j));
                 let (ux, uy, uz) = gather3(v, j3, lanes);
                 let gx = load_half(p.gx, k, lanes);

@@ -1107,45 +1107,62 @@ mod tests {
         assert_eq!(morton(3, 3, 3), 63);
     }
 
-    #[test]
-    fn wide_and_narrow_lists_match_brute_force() {
-        // 150,000 points: chunks at the z-order seams (z = 1/2 above all)
-        // have candidates more than 65,536 indices apart and keep whole
-        // indices; the others 16-bit offsets. Both must give the same lists.
-        let mut s = 777u64;
-        let mut rnd = || {
+    /// Pseudo-random numbers in [0, 1) (a fixed LCG).
+    fn lcg(mut s: u64) -> impl FnMut() -> f32 {
+        move || {
             s = s
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
-        };
-        let x: Vec<Vec3> = (0..150_000)
-            .map(|_| Vec3::new(rnd(), rnd(), rnd()))
-            .collect();
-        let h = 0.02;
+        }
+    }
+
+    /// The points `x` sorted into cells of `h` over the unit box and their
+    /// lists built with walls `wall` (volume `wall_volume`) and the
+    /// particle volume at spacing h/2, as the solver has it.
+    fn built(
+        x: &[Vec3],
+        wall: Vec<Vec3>,
+        wall_volume: f32,
+        h: f32,
+    ) -> (Vec<Vec3>, Vec<Chunk>, Vec<Local>, BoundarySet) {
         let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
         let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
-        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
+        sort_by_cell(&grid, x, &mut keys, &mut cells, &mut perm);
         let xs: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
         let mut chunks = Vec::new();
         make_chunks(&cells, &mut chunks);
-        let boundary = BoundarySet::new(&grid, vec![Vec3::splat(0.5)], 1e-6);
+        assert_eq!(chunks.last().unwrap().end, xs.len());
+        let boundary = BoundarySet::new(&grid, wall, wall_volume);
         let mut local = vec![Local::default(); xs.len()];
         let mut around = Around::default();
         around.update(&grid, &cells, &boundary);
-        let k = CubicSpline::new(h);
         build_lists(
             &around,
             &cells,
             &xs,
             &Soa::new(&xs),
             &boundary,
-            &k,
+            &CubicSpline::new(h),
             h * h * h / 8.0,
             &mut chunks,
             &mut local,
             None,
         );
+        (xs, chunks, local, boundary)
+    }
+
+    #[test]
+    fn wide_and_narrow_lists_match_brute_force() {
+        // 150,000 points: chunks at the z-order seams (z = 1/2 above all)
+        // have candidates more than 65,536 indices apart and keep whole
+        // indices; the others 16-bit offsets. Both must give the same lists.
+        let mut rnd = lcg(777);
+        let x: Vec<Vec3> = (0..150_000)
+            .map(|_| Vec3::new(rnd(), rnd(), rnd()))
+            .collect();
+        let h = 0.02;
+        let (xs, chunks, _, _) = built(&x, vec![Vec3::splat(0.5)], 1e-6, h);
         let wide = chunks.iter().filter(|c| !c.narrow).count();
         assert!(
             wide > 0 && wide < chunks.len(),
@@ -1188,14 +1205,7 @@ mod tests {
 
     #[test]
     fn lists_match_brute_force() {
-        // Pseudo-random points (a fixed LCG) in a unit box.
-        let mut s = 12345u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rnd = lcg(12345);
         let x: Vec<Vec3> = (0..3000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();
         // Wall particles on two faces of the box, some cells holding both.
         let wall: Vec<Vec3> = (0..2000)
@@ -1209,32 +1219,9 @@ mod tests {
             })
             .collect();
         let h = 0.08;
-        let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
-        let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
-        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
-        let xs: Vec<Vec3> = perm.iter().map(|&p| x[p as usize]).collect();
-        let mut chunks = Vec::new();
-        make_chunks(&cells, &mut chunks);
-        assert_eq!(chunks.last().unwrap().end, xs.len());
-        let boundary = BoundarySet::new(&grid, wall, 1e-4);
-        let mut local = vec![Local::default(); xs.len()];
+        let (xs, chunks, local, boundary) = built(&x, wall, 1e-4, h);
         let k = CubicSpline::new(h);
-        // The particle volume at spacing h/2, as the solver has it.
         let volume = h * h * h / 8.0;
-        let mut around = Around::default();
-        around.update(&grid, &cells, &boundary);
-        build_lists(
-            &around,
-            &cells,
-            &xs,
-            &Soa::new(&xs),
-            &boundary,
-            &k,
-            volume,
-            &mut chunks,
-            &mut local,
-            None,
-        );
         let near = |p: &[Vec3], i: usize| -> Vec<u32> {
             (0..p.len() as u32)
                 .filter(|&j| (xs[i] - p[j as usize]).length_squared() < h * h)

@@ -474,9 +474,9 @@ impl Solver {
             stats.divergence_iterations += s.iterations;
             // Stopped before any update: the forces are still to be found.
             forces_done &= s.iterations > 0;
-        } else {
-            self.kv.iter_mut().for_each(|k| *k = 0.0);
         }
+        // Without the divergence solve kv stays 0: the sort's permutation
+        // scaled it by a warm start of 0.
         lap(1, stats);
         if !forces_done {
             forces(&self.v, &mut self.tmp3, None);

@@ -66,7 +66,18 @@ fn rest_column_is_hydrostatic() {
          fluid: {shape: box, min: [0, 0, 0], max: [0.4, 0.4, 0.8]}\n",
     );
     let mut node = SphNode::build(&p).unwrap();
-    let (parts, m) = run(&mut node, &p, 500, 0.002);
+    let (_, mut m) = run(&mut node, &p, 450, 0.002);
+    // The last 0.1 s in ten snapshots: the pressure–depth fit below is of
+    // their mean, so it tests the state the column rests in, not the jitter
+    // of one instant (a single snapshot's correlation moved from 0.95 to
+    // 0.89 with nothing but the kernel sums' rounding changed).
+    let mut snaps = vec![];
+    for _ in 0..10 {
+        let (s, ms) = run(&mut node, &p, 5, 0.002);
+        m.extend(ms);
+        snaps.push(s);
+    }
+    let parts = snaps.last().unwrap();
     let last = m.last().unwrap();
     let err = last.get("density_error_mean").unwrap();
     assert!(err < 0.005, "mean density error {err}");
@@ -80,13 +91,21 @@ fn rest_column_is_hydrostatic() {
     assert!(vrms < 0.06, "rms velocity after settling {vrms} m/s");
     assert_eq!(metric_max(&m, "outside"), 0.0);
     // Pressure against depth below the free surface, fitted by least squares.
-    let top = parts.positions.iter().map(|x| x.z).fold(f32::MIN, f32::max) + 0.025;
-    let pts: Vec<(f64, f64)> = parts
-        .positions
+    // Per particle (the output keeps their order): mean height and pressure.
+    let k = snaps.len() as f64;
+    let mean = |f: &dyn Fn(&Particles, usize) -> f64| -> Vec<f64> {
+        (0..parts.len())
+            .map(|i| snaps.iter().map(|s| f(s, i)).sum::<f64>() / k)
+            .collect()
+    };
+    let z = mean(&|s, i| s.positions[i].z as f64);
+    let pressure = mean(&|s, i| s.pressures[i] as f64);
+    let top = z.iter().copied().fold(f64::MIN, f64::max) + 0.025;
+    let pts: Vec<(f64, f64)> = z
         .iter()
-        .zip(&parts.pressures)
-        .filter(|(x, _)| top - x.z > 0.1)
-        .map(|(x, p)| ((top - x.z) as f64, *p as f64))
+        .zip(&pressure)
+        .filter(|(z, _)| top - **z > 0.1)
+        .map(|(z, p)| (top - z, *p))
         .collect();
     let n = pts.len() as f64;
     let (mx, my) = (
@@ -108,7 +127,7 @@ fn rest_column_is_hydrostatic() {
         slope > 0.95 * want && slope < 1.45 * want,
         "dp/ddepth = {slope:.0} Pa/m, ρg = {want:.0}"
     );
-    assert!(r > 0.9, "pressure is not linear in depth: correlation {r}");
+    assert!(r > 0.97, "pressure is not linear in depth: correlation {r}");
 }
 
 #[test]

@@ -755,13 +755,15 @@ pub fn build_lists(
         .zip(parts)
         .zip(vparts)
         .for_each(|((ch, out), vout)| {
-            #[cfg(target_arch = "x86_64")]
-            if avx512 {
-                // SAFETY: AVX-512F checked.
-                unsafe { build_chunk_avx512(&cx, ch, out, vout) };
-                return;
-            }
-            build_chunk(&cx, ch, out, vout, false)
+            SCRATCH.with_borrow_mut(|s| {
+                #[cfg(target_arch = "x86_64")]
+                if avx512 {
+                    // SAFETY: AVX-512F checked.
+                    unsafe { build_chunk_avx512(&cx, ch, out, vout, s) };
+                    return;
+                }
+                build_chunk(&cx, ch, out, vout, false, s)
+            })
         });
 }
 
@@ -881,6 +883,21 @@ impl Around {
     }
 }
 
+/// The candidate buffers of [`build_chunk`], kept per thread from chunk to
+/// chunk and substep to substep (grown afresh for every chunk they were
+/// ~70 allocations each, ~2 % of a dam-break step in malloc and realloc).
+#[derive(Default)]
+struct Scratch {
+    fc: Candidates,
+    bc: Candidates,
+    hits: [simd::Hits; 2],
+    fruns: Vec<(u32, u32)>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+}
+
 /// One chunk of [`build_lists`].
 #[inline(always)]
 fn build_chunk(
@@ -889,6 +906,7 @@ fn build_chunk(
     out: &mut [Local],
     mut vout: Option<&mut [Vec3]>,
     avx512: bool,
+    scratch: &mut Scratch,
 ) {
     let BuildCx {
         around,
@@ -904,6 +922,12 @@ fn build_chunk(
         kw,
         dt,
     } = *cx;
+    let Scratch {
+        fc,
+        bc,
+        hits,
+        fruns,
+    } = scratch;
     // The candidates' index range: from the first run of the first cell
     // with particles to the last run of the last.
     let (mut lo, mut hi) = (u32::MAX, 0);
@@ -919,10 +943,6 @@ fn build_chunk(
     }
     ch.clear(lo.min(hi), hi);
     ch.offsets.push(0);
-    let mut fc = Candidates::default();
-    let mut bc = Candidates::default();
-    let mut hits = [simd::Hits::default(), simd::Hits::default()];
-    let mut fruns = Vec::with_capacity(27);
     for c in ch.cell_begin..ch.cell_end {
         let (p0, p1) = (
             cells.start[c as usize] as usize,
@@ -963,7 +983,7 @@ fn build_chunk(
                 bc.extend(&boundary.soa, a as usize..b as usize);
             }
         }
-        for h in &mut hits {
+        for h in hits.iter_mut() {
             h.reserve(fc.x.len().max(bc.x.len()));
         }
         // AVX-512: particle i's filter runs before particle i − 1's kernel
@@ -1091,8 +1111,9 @@ unsafe fn build_chunk_avx512(
     ch: &mut Chunk,
     out: &mut [Local],
     vout: Option<&mut [Vec3]>,
+    scratch: &mut Scratch,
 ) {
-    build_chunk(cx, ch, out, vout, true)
+    build_chunk(cx, ch, out, vout, true, scratch)
 }
 
 #[cfg(test)]

@@ -884,8 +884,8 @@ impl Around {
 }
 
 /// The candidate buffers of [`build_chunk`], kept per thread from chunk to
-/// chunk and substep to substep (grown afresh for every chunk they were
-/// ~70 allocations each, ~2 % of a dam-break step in malloc and realloc).
+/// chunk and substep to substep. Grown afresh for every chunk, they cost
+/// ~70 allocations a chunk, 2 % of a dam-break run in malloc and realloc.
 #[derive(Default)]
 struct Scratch {
     fc: Candidates,

@@ -694,7 +694,7 @@ mod x86 {
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
-            // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let j = load_index(&p, k, lanes);
@@ -737,7 +737,7 @@ mod x86 {
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
-            // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let j = load_index(&p, k, lanes);
@@ -789,7 +789,7 @@ mod x86 {
         let mut k = 0;
         while k < n {
             let lanes = tail(n - k);
-            // SAFETY: masked loads inside `nbr` (length n), whole blocks inside
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let j = load_index(&p, k, lanes);

@@ -245,20 +245,21 @@ pub struct SolveSettings {
     pub tolerance: f64,
     pub min_iterations: u32,
     pub max_iterations: u32,
-    /// Fraction of last step's stiffness applied up front (warm start).
-    pub warm_start: f32,
-    /// The caller already scaled the stiffness by `warm_start` and applied
-    /// it to the velocities, fused into the pass before the solve (the list
-    /// build for the divergence solve, the non-pressure forces for the
-    /// density solve): the applied pressure depends only on k and the
-    /// pairs, not on v, so it commutes with that pass and saves one pass.
-    pub warm_applied: bool,
 }
+
+/// Fraction of the last substep's stiffness a DFSPH solve starts from (warm
+/// start). The caller scales the stiffness by it and applies it to the
+/// velocities before the solve, fused into the pass before it (the list
+/// build for the divergence solve, the non-pressure forces for the density
+/// solve): the applied pressure depends only on k and the pairs, not on v,
+/// so it commutes with that pass and saves one pass.
+pub const WARM_START: f32 = 0.5;
 
 impl Dfsph {
     /// Divergence-free solve (Bender & Koschier 2017, Alg. 2): drives
     /// Dρ/Dt to zero where the fluid is compressing. `kv` holds the summed
-    /// stiffness (warm start in, this step's total out). After each
+    /// stiffness (in: the warm start, [`WARM_START`] × the last, already
+    /// applied to `v`; out: this substep's total). After each
     /// pressure update, `check(v, dk, last)` must do what
     /// [`divergence_rates`] does (write each particle's stiffness increment
     /// into `dk`, return the residual); `last` tells that the solve may stop
@@ -276,15 +277,6 @@ impl Dfsph {
     ) -> SolveStats {
         let n = v.len();
         self.dk.resize(n, 0.0);
-        // Warm start from last step's stiffness.
-        if !s.warm_applied {
-            for k in kv.iter_mut() {
-                *k *= s.warm_start;
-            }
-            if s.warm_start > 0.0 {
-                apply_pressure(chunks, local, kv, v, dt, None);
-            }
-        }
         let mut it = 0;
         let mut err = divergence_rates(chunks, local, v, &mut self.dk, dt);
         loop {
@@ -318,14 +310,6 @@ impl Dfsph {
     ) -> SolveStats {
         let n = v.len();
         self.dk.resize(n, 0.0);
-        if !s.warm_applied {
-            for k in kd.iter_mut() {
-                *k *= s.warm_start;
-            }
-            if s.warm_start > 0.0 {
-                apply_pressure(chunks, local, kd, v, dt, None);
-            }
-        }
         let inv_dt2 = 1.0 / (dt * dt);
         let mut it = 0;
         let mut err;

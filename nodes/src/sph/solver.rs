@@ -12,7 +12,9 @@ use super::neighbors::{
     Around, BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, cell_keys,
     make_chunks, sort_keys,
 };
-use super::pressure::{Dfsph, SolveSettings, apply_pressure, divergence_rates, wcsph_stiffness};
+use super::pressure::{
+    Dfsph, SolveSettings, WARM_START, apply_pressure, divergence_rates, wcsph_stiffness,
+};
 
 /// Pressure scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -377,15 +379,13 @@ impl Solver {
             tolerance,
             min_iterations: st.min_iterations,
             max_iterations: st.max_iterations,
-            warm_start: 0.5,
-            warm_applied: false,
         };
         let divergence = st.scheme == Scheme::Dfsph && st.divergence_solve;
         // The density solve's warm start rides along with the forces.
         let fused_warm = st.scheme == Scheme::Dfsph;
         // The solves' warm-start scaling rides along with the sort, the
         // divergence solve's warm start with the list build.
-        let warm = solve(0.0).warm_start;
+        let warm = WARM_START;
         self.neighbours(
             dt,
             if fused_warm { warm } else { 1.0 },
@@ -457,10 +457,7 @@ impl Solver {
                 &mut self.v,
                 &mut self.kv,
                 dt,
-                SolveSettings {
-                    warm_applied: true,
-                    ..solve(st.divergence_tolerance)
-                },
+                solve(st.divergence_tolerance),
                 |v, dk, last| {
                     if last {
                         forces_done = true;
@@ -493,10 +490,7 @@ impl Solver {
                     &mut self.v,
                     &mut self.kd,
                     dt,
-                    SolveSettings {
-                        warm_applied: true,
-                        ..solve(st.density_tolerance)
-                    },
+                    solve(st.density_tolerance),
                 );
                 stats.density_iterations += s.iterations;
                 stats.solver_error = s.error;

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{Chunk, Local, split_mut};
 use super::pressure::divergence_increment;
-use super::simd;
+use super::simd::{self, Lanes};
 
 /// The viscosity's regularisation ε: |x_ij|² + ε h² in the denominator.
 pub const VISCOSITY_EPS: f32 = 0.01;
@@ -100,20 +100,33 @@ pub fn integrate_forces(
     let parts = split_mut(chunks, v_out);
     // Viscosity (and the warm start) alone, the common case, has a vector loop.
     let simple = !tension && s.xsph == 0.0;
-    let avx512 = simple && simd::avx512();
+    let isa = if simple {
+        simd::isa()
+    } else {
+        simd::Isa::Scalar
+    };
     let sums: Vec<f64> = chunks
         .par_iter()
         .zip(parts)
         .zip(rparts)
         .map(|((ch, out), mut rout)| {
+            // SAFETY (both): the instruction set detected; list indices are
+            // particles of x, v and warm.
             #[cfg(target_arch = "x86_64")]
-            if avx512 {
-                // SAFETY: AVX-512F checked; list indices are particles of x, v and warm.
-                return unsafe {
-                    viscosity_chunk_avx512(ch, local, v, external, s, warm, visc, dt, out, rout)
-                };
+            match isa {
+                simd::Isa::Avx512 => {
+                    return unsafe {
+                        viscosity_chunk_avx512(ch, local, v, external, s, warm, visc, dt, out, rout)
+                    };
+                }
+                simd::Isa::Avx2 => {
+                    return unsafe {
+                        viscosity_chunk_avx2(ch, local, v, external, s, warm, visc, dt, out, rout)
+                    };
+                }
+                simd::Isa::Scalar => {}
             }
-            let _ = avx512;
+            let _ = isa;
             let mut residual = 0.0;
             for i in ch.begin..ch.end {
                 let (xi, vi) = (x[i], v[i]);
@@ -176,15 +189,13 @@ pub fn integrate_forces(
 }
 
 /// The chunk loop of [`integrate_forces`] for viscosity without surface
-/// tension or XSPH, compiled for AVX-512 as a whole (same terms as the
-/// scalar loop, the viscosity's through the lists' `cv`: no x_j).
-///
-/// # Safety
-/// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `v` and `warm` (unless empty).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,popcnt")]
+/// tension or XSPH, with `L`'s vector sums (same terms as the scalar loop,
+/// the viscosity's through the lists' `cv`: no x_j). Safe to call only
+/// where the CPU runs `L`'s instruction set and the chunk's list indices
+/// lie inside `v` and `warm` (unless empty), which the callers check.
 #[allow(clippy::too_many_arguments)]
-unsafe fn viscosity_chunk_avx512(
+#[inline(always)]
+fn viscosity_chunk<L: Lanes>(
     ch: &Chunk,
     local: &[Local],
     v: &[Vec3],
@@ -205,8 +216,8 @@ unsafe fn viscosity_chunk_avx512(
             a += *e;
         }
         let ki = warm.get(i).copied().unwrap_or(0.0);
-        // SAFETY: forwarded from the caller.
-        let (av, ap, rate) = unsafe { simd::viscosity_sum(ch.of(i), v, warm, vi, ki) };
+        // SAFETY: as the caller checks.
+        let (av, ap, rate) = unsafe { L::viscosity_sum(ch.of(i), v, warm, vi, ki) };
         a += av * visc;
         if !warm.is_empty() {
             a -= ap + local[i].grad_b * (2.0 * ki);
@@ -220,6 +231,50 @@ unsafe fn viscosity_chunk_avx512(
         }
     }
     residual
+}
+
+/// [`viscosity_chunk`] compiled for AVX-512 as a whole.
+///
+/// # Safety
+/// AVX-512F and POPCNT (see `simd::isa`); the chunk's list indices lie inside `v` and `warm` (unless empty).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,popcnt")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn viscosity_chunk_avx512(
+    ch: &Chunk,
+    local: &[Local],
+    v: &[Vec3],
+    external: &[Vec3],
+    s: &ForceSettings,
+    warm: &[f32],
+    visc: f32,
+    dt: f32,
+    out: &mut [Vec3],
+    rates: Option<&mut [f32]>,
+) -> f64 {
+    viscosity_chunk::<simd::Avx512>(ch, local, v, external, s, warm, visc, dt, out, rates)
+}
+
+/// [`viscosity_chunk`] compiled for AVX2 as a whole.
+///
+/// # Safety
+/// AVX2, FMA, F16C and POPCNT (see `simd::isa`); the chunk's list indices lie inside `v` and `warm` (unless empty).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c,popcnt")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn viscosity_chunk_avx2(
+    ch: &Chunk,
+    local: &[Local],
+    v: &[Vec3],
+    external: &[Vec3],
+    s: &ForceSettings,
+    warm: &[f32],
+    visc: f32,
+    dt: f32,
+    out: &mut [Vec3],
+    rates: Option<&mut [f32]>,
+) -> f64 {
+    viscosity_chunk::<simd::Avx2>(ch, local, v, external, s, warm, visc, dt, out, rates)
 }
 
 #[cfg(test)]

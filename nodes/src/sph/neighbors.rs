@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use super::forces::VISCOSITY_EPS;
 use super::kernel::CubicSpline;
-use super::simd;
+use super::simd::{self, Lanes};
 
 /// Target number of particles per work chunk.
 const CHUNK: usize = 512;
@@ -544,18 +544,16 @@ impl Candidates {
         self.idx.extend(range.start as u32..range.end as u32);
     }
     /// Keeps the candidates within √h2 of the box `lo..hi` (see
-    /// [`simd::cull_to_box`]).
+    /// [`simd::Lanes::cull_to_box`]).
     ///
     /// # Safety
-    /// AVX-512F and POPCNT (see `simd::avx512`).
-    #[cfg(target_arch = "x86_64")]
-    #[inline]
-    #[target_feature(enable = "avx512f,popcnt")]
-    unsafe fn cull_avx512(&mut self, lo: Vec3, hi: Vec3, h2: f32) {
-        // SAFETY: AVX-512F as the caller promises; the gather left 32 slots
-        // of spare capacity.
+    /// The CPU runs `L`'s instruction set (see `simd::isa`).
+    #[inline(always)]
+    unsafe fn cull<L: Lanes>(&mut self, lo: Vec3, hi: Vec3, h2: f32) {
+        // SAFETY: the instruction set as the caller promises; the gather
+        // left 32 slots of spare capacity.
         unsafe {
-            simd::cull_to_box(
+            L::cull_to_box(
                 &mut self.x,
                 &mut self.y,
                 &mut self.z,
@@ -567,18 +565,16 @@ impl Candidates {
         };
     }
     /// Replaces the candidates by the points `runs` of `soa` (see
-    /// [`simd::gather_runs`]).
+    /// [`simd::Lanes::gather_runs`]).
     ///
     /// # Safety
-    /// AVX-512F and POPCNT (see `simd::avx512`).
-    #[cfg(target_arch = "x86_64")]
-    #[inline]
-    #[target_feature(enable = "avx512f,popcnt")]
-    unsafe fn gather_avx512(&mut self, soa: &Soa, runs: &[(u32, u32)]) {
-        // SAFETY: AVX-512F as the caller promises; `Soa` arrays carry
-        // `Soa::PAD` elements past their points.
+    /// The CPU runs `L`'s instruction set (see `simd::isa`).
+    #[inline(always)]
+    unsafe fn gather<L: Lanes>(&mut self, soa: &Soa, runs: &[(u32, u32)]) {
+        // SAFETY: the instruction set as the caller promises; `Soa` arrays
+        // carry `Soa::PAD` elements past their points.
         unsafe {
-            simd::gather_runs(
+            L::gather_runs(
                 [&soa.x, &soa.y, &soa.z],
                 runs,
                 [&mut self.x, &mut self.y, &mut self.z],
@@ -587,8 +583,8 @@ impl Candidates {
         }
     }
     /// Fills `sel[..returned]` with the candidates closer than √h2 to `p`,
-    /// in candidate order (the scalar path; [`simd::select`] is the AVX-512
-    /// one): a branchless compaction, since the test fails for ~85 % of the
+    /// in candidate order (the scalar path; [`simd::Lanes::select`] is the
+    /// vector one): a branchless compaction, since the test fails for ~85 % of the
     /// candidates, which would otherwise mispredict.
     #[inline(always)]
     fn select(&mut self, p: Vec3, h2: f32) -> usize {
@@ -607,12 +603,15 @@ impl Candidates {
     }
 }
 
-/// The AVX-512 path of one particle's sums in [`build_lists`], first stage:
+/// The vector path of one particle's sums in [`build_lists`], first stage:
 /// its fluid neighbours, their indices appended to the chunk's `nbr` and
 /// their offsets left in `hits`. Returns their count.
-#[cfg(target_arch = "x86_64")]
+///
+/// # Safety
+/// The CPU runs `L`'s instruction set (see `simd::isa`); `hits` was
+/// reserved for the larger of the two candidate sets.
 #[inline(always)]
-fn select_fluid_avx512(
+unsafe fn select_fluid<L: Lanes>(
     i: usize,
     xi: Vec3,
     h2: f32,
@@ -620,10 +619,9 @@ fn select_fluid_avx512(
     hits: &mut simd::Hits,
     ch: &mut Chunk,
 ) -> usize {
-    // SAFETY: the caller checked AVX-512F; `hits` was reserved for the
-    // larger of the two candidate sets.
+    // SAFETY: as the caller promises.
     unsafe {
-        simd::select(
+        L::select(
             &fc.x,
             &fc.y,
             &fc.z,
@@ -645,10 +643,12 @@ fn select_fluid_avx512(
 /// (their V_j ∇W_ij appended to the chunk's lists), then the walls'.
 /// Returns (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
 /// Σ_b ψ_b ∇W_ib, wall count).
-#[cfg(target_arch = "x86_64")]
+///
+/// # Safety
+/// As [`select_fluid`].
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn finish_sums_avx512(
+unsafe fn finish_sums<L: Lanes>(
     xi: Vec3,
     m: usize,
     h2: f32,
@@ -658,11 +658,11 @@ fn finish_sums_avx512(
     cw: simd::SplineConsts,
     ch: &mut Chunk,
 ) -> (f32, Vec3, f32, u32, Vec3, u32) {
-    // SAFETY: as in `select_fluid_avx512`.
+    // SAFETY: as the caller promises.
     unsafe {
-        let (rho_f, gsum, sq) = simd::kernel_sums::<true>(hits, m, cf, Some(ch.g_mut()));
+        let (rho_f, gsum, sq) = L::kernel_sums::<true>(hits, m, cf, Some(ch.g_mut()));
         // Walls: their sums only.
-        let mb = simd::select(
+        let mb = L::select(
             &bc.x,
             &bc.y,
             &bc.z,
@@ -674,7 +674,7 @@ fn finish_sums_avx512(
             simd::IndexOut::None,
         );
         let (rho_b, gb, _) = if mb > 0 {
-            simd::kernel_sums::<false>(hits, mb, cw, None)
+            L::kernel_sums::<false>(hits, mb, cw, None)
         } else {
             (0.0, Vec3::ZERO, 0.0)
         };
@@ -722,7 +722,7 @@ pub fn build_lists(
             w.v
         }),
     );
-    let avx512 = simd::avx512();
+    let isa = simd::isa();
     let h = kernel.h();
     let consts = |v: f32| simd::SplineConsts {
         inv_h: 1.0 / h,
@@ -755,14 +755,14 @@ pub fn build_lists(
         .zip(parts)
         .zip(vparts)
         .for_each(|((ch, out), vout)| {
-            SCRATCH.with_borrow_mut(|s| {
+            SCRATCH.with_borrow_mut(|s| match isa {
                 #[cfg(target_arch = "x86_64")]
-                if avx512 {
-                    // SAFETY: AVX-512F checked.
-                    unsafe { build_chunk_avx512(&cx, ch, out, vout, s) };
-                    return;
-                }
-                build_chunk(&cx, ch, out, vout, false, s)
+                // SAFETY: the instruction set detected.
+                simd::Isa::Avx512 => unsafe { build_chunk_avx512(&cx, ch, out, vout, s) },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: the instruction set detected.
+                simd::Isa::Avx2 => unsafe { build_chunk_avx2(&cx, ch, out, vout, s) },
+                _ => build_chunk::<simd::Scalar>(&cx, ch, out, vout, s),
             })
         });
 }
@@ -898,16 +898,18 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
 }
 
-/// One chunk of [`build_lists`].
+/// One chunk of [`build_lists`], with `L`'s vector loops (unless
+/// [`simd::Scalar`]: the scalar reference path). Safe to call only where
+/// the CPU runs `L`'s instruction set, which the callers check.
 #[inline(always)]
-fn build_chunk(
+fn build_chunk<L: Lanes>(
     cx: &BuildCx<'_>,
     ch: &mut Chunk,
     out: &mut [Local],
     mut vout: Option<&mut [Vec3]>,
-    avx512: bool,
     scratch: &mut Scratch,
 ) {
+    let vector = L::VECTOR;
     let BuildCx {
         around,
         cells,
@@ -961,21 +963,20 @@ fn build_chunk(
         fc.clear();
         bc.clear();
         fruns.clear();
-        if avx512 {
+        if vector {
             join_ranges(ranges, |a, b| fruns.push((a, b)));
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: AVX-512F checked by the caller; Soa arrays are padded.
+            // SAFETY: the instruction set checked by the caller; Soa arrays are padded.
             unsafe {
-                fc.gather_avx512(xs, &fruns);
-                bc.gather_avx512(&boundary.soa, bruns);
+                fc.gather::<L>(xs, fruns);
+                bc.gather::<L>(&boundary.soa, bruns);
                 // Only candidates within h of the cell's particles' bounding
                 // box can be neighbours of any of them: about a third of
                 // the 27 cells' worth where the particles sit as a lattice.
                 let (lo, hi) = x[p0..p1]
                     .iter()
                     .fold((x[p0], x[p0]), |(l, h), p| (l.min(*p), h.max(*p)));
-                fc.cull_avx512(lo, hi, h2);
-                bc.cull_avx512(lo, hi, h2);
+                fc.cull::<L>(lo, hi, h2);
+                bc.cull::<L>(lo, hi, h2);
             }
         } else {
             join_ranges(ranges, |a, b| fc.extend(xs, a as usize..b as usize));
@@ -986,20 +987,23 @@ fn build_chunk(
         for h in hits.iter_mut() {
             h.reserve(fc.x.len().max(bc.x.len()));
         }
-        // AVX-512: particle i's filter runs before particle i − 1's kernel
-        // sums (two hit buffers), so the sums never load hits that the
-        // filter has only just stored: a load spanning several recent
+        // Vector loops: particle i's filter runs before particle i − 1's
+        // kernel sums (two hit buffers), so the sums never load hits that
+        // the filter has only just stored: a load spanning several recent
         // stores waits until all of them reach the cache (7 % of the build).
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
+        if vector {
             // One call site each, so they inline (one more turn to finish the last).
             let mut pending: Option<(usize, usize)> = None;
             for i in p0..=p1 {
-                let next =
-                    (i < p1).then(|| select_fluid_avx512(i, x[i], h2, &fc, &mut hits[i & 1], ch));
+                // SAFETY: the instruction set checked by the caller; `hits`
+                // reserved above.
+                let next = (i < p1)
+                    .then(|| unsafe { select_fluid::<L>(i, x[i], h2, fc, &mut hits[i & 1], ch) });
                 if let Some((j, mj)) = pending.take() {
-                    let sums = finish_sums_avx512(x[j], mj, h2, &bc, &mut hits[j & 1], cf, cw, ch);
-                    record(j, sums, ch, out, vout.as_deref_mut(), kw, dt, avx512);
+                    // SAFETY: as for the filter.
+                    let sums =
+                        unsafe { finish_sums::<L>(x[j], mj, h2, bc, &mut hits[j & 1], cf, cw, ch) };
+                    record::<L>(j, sums, ch, out, vout.as_deref_mut(), kw, dt);
                 }
                 pending = next.map(|m| (i, m));
             }
@@ -1044,7 +1048,7 @@ fn build_chunk(
                 gb += d * (boundary.volume * gr);
             }
             let sums = (rho, gsum, sq, c as u32, gb, m as u32);
-            record(i, sums, ch, out, vout.as_deref_mut(), kw, dt, avx512);
+            record::<L>(i, sums, ch, out, vout.as_deref_mut(), kw, dt);
         }
     }
 }
@@ -1054,7 +1058,7 @@ fn build_chunk(
 /// Σ_b ψ_b ∇W_ib, wall count); applies the warm start if `vout`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn record(
+fn record<L: Lanes>(
     i: usize,
     sums: (f32, Vec3, f32, u32, Vec3, u32),
     ch: &mut Chunk,
@@ -1062,7 +1066,6 @@ fn record(
     vout: Option<&mut [Vec3]>,
     kw: &[f32],
     dt: f32,
-    avx512: bool,
 ) {
     let (rho, gsum, sq, count, gb, nb) = sums;
     let end = ch.offsets[i - ch.begin] + count;
@@ -1083,18 +1086,9 @@ fn record(
     if let Some(vo) = vout {
         let ki = kw[i];
         let p = ch.of(i);
-        let mut a = gb * (2.0 * ki);
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
-            // SAFETY: AVX-512F checked; list indices are particles of `kw`.
-            a += unsafe { simd::pressure_sum(p, kw, ki) };
-        }
-        if !avx512 {
-            for n in 0..p.len() {
-                let (j, g) = p.get(n);
-                a += g * (ki + kw[j]);
-            }
-        }
+        // SAFETY: the instruction set checked by `build_chunk`'s caller;
+        // list indices are particles of `kw`.
+        let a = gb * (2.0 * ki) + unsafe { L::pressure_sum(p, kw, ki) };
         vo[i - ch.begin] -= a * dt;
     }
 }
@@ -1103,7 +1097,7 @@ fn record(
 /// kernel sums and the short copies inline (no call per particle or run).
 ///
 /// # Safety
-/// AVX-512F and POPCNT (see `simd::avx512`).
+/// AVX-512F and POPCNT (see `simd::isa`).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,popcnt")]
 unsafe fn build_chunk_avx512(
@@ -1113,7 +1107,23 @@ unsafe fn build_chunk_avx512(
     vout: Option<&mut [Vec3]>,
     scratch: &mut Scratch,
 ) {
-    build_chunk(cx, ch, out, vout, true, scratch)
+    build_chunk::<simd::Avx512>(cx, ch, out, vout, scratch)
+}
+
+/// [`build_chunk`] compiled for AVX2 as a whole (see [`build_chunk_avx512`]).
+///
+/// # Safety
+/// AVX2, FMA, F16C and POPCNT (see `simd::isa`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c,popcnt")]
+unsafe fn build_chunk_avx2(
+    cx: &BuildCx<'_>,
+    ch: &mut Chunk,
+    out: &mut [Local],
+    vout: Option<&mut [Vec3]>,
+    scratch: &mut Scratch,
+) {
+    build_chunk::<simd::Avx2>(cx, ch, out, vout, scratch)
 }
 
 #[cfg(test)]
@@ -1196,10 +1206,16 @@ mod tests {
         for ch in &chunks {
             for i in (ch.begin..ch.end).step_by(41) {
                 let p = ch.of(i);
+                // SAFETY (both): the instruction set detected; indices are particles of v.
                 #[cfg(target_arch = "x86_64")]
-                if simd::avx512() {
-                    // SAFETY: AVX-512F and POPCNT checked; indices are particles of v.
-                    let got = unsafe { simd::density_rate(p, &v, v[i]) };
+                let vector = match simd::isa() {
+                    simd::Isa::Avx512 => Some(unsafe { simd::Avx512::density_rate(p, &v, v[i]) }),
+                    simd::Isa::Avx2 => Some(unsafe { simd::Avx2::density_rate(p, &v, v[i]) }),
+                    simd::Isa::Scalar => None,
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                let vector: Option<f32> = None;
+                if let Some(got) = vector {
                     let (mut want, mut scale) = (0.0f32, 0.0f32);
                     for k in 0..p.len() {
                         let (j, g) = p.get(k);
@@ -1222,6 +1238,102 @@ mod tests {
             }
         }
         assert!(checked[0] > 20 && checked[1] > 1000, "{checked:?}");
+    }
+
+    /// The pass sums of every vector instruction set this CPU runs (AVX-512,
+    /// AVX2) against the scalar reference loops, on the same lists, both
+    /// index kinds: the density rate, the pressure sum and the viscosity
+    /// pass's three sums (its viscosity term against c_ij times v_ij·g).
+    #[test]
+    fn vector_pass_sums_match_the_scalar_loops() {
+        use simd::{Avx2, Avx512, Isa, Scalar};
+        let mut rnd = lcg(4242);
+        let x: Vec<Vec3> = (0..150_000)
+            .map(|_| Vec3::new(rnd(), rnd(), rnd()))
+            .collect();
+        let h = 0.02;
+        let (xs, chunks, _, _) = built(&x, vec![Vec3::splat(0.5)], 1e-6, h);
+        let v: Vec<Vec3> = xs
+            .iter()
+            .map(|p| Vec3::new(p.y, -p.x, p.z * p.z) + Vec3::splat(rnd() - 0.5))
+            .collect();
+        let k: Vec<f32> = (0..xs.len()).map(|_| rnd() * 10.0).collect();
+        let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2]
+            .into_iter()
+            .filter(|&i| {
+                #[cfg(target_arch = "x86_64")]
+                return match (i, simd::isa()) {
+                    (_, Isa::Avx512) => true,
+                    (Isa::Avx2, Isa::Avx2) => true,
+                    _ => false,
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                return false;
+            })
+            .collect();
+        let close =
+            |a: Vec3, b: Vec3, scale: f32| (a - b).abs().max_element() <= 1e-5 * scale.max(1e-30);
+        let mut checked = [0usize; 2];
+        for ch in &chunks {
+            for i in (ch.begin..ch.end).step_by(23) {
+                let p = ch.of(i);
+                // SAFETY: the scalar loops need no instruction set; indices are particles of v, k.
+                let (rate, pres) = unsafe {
+                    (
+                        Scalar::density_rate(p, &v, v[i]),
+                        Scalar::pressure_sum(p, &k, k[i]),
+                    )
+                };
+                let (mut visc, mut rscale, mut pscale, mut vscale) = (Vec3::ZERO, 0.0, 0.0, 0.0);
+                for n in 0..p.len() {
+                    let (j, g) = p.get(n);
+                    let vg = (v[i] - v[j]).dot(g);
+                    visc += g * (vg * p.cv[n].to_f32());
+                    rscale += ((v[i] - v[j]) * g).abs().element_sum();
+                    pscale += (g * (k[i] + k[j])).abs().max_element();
+                    vscale += (g * (vg * p.cv[n].to_f32())).abs().max_element();
+                }
+                for &isa in &isas {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: the instruction set checked above; indices are particles of v, k.
+                    let got = unsafe {
+                        match isa {
+                            Isa::Avx512 => (
+                                Avx512::density_rate(p, &v, v[i]),
+                                Avx512::pressure_sum(p, &k, k[i]),
+                                Avx512::viscosity_sum(p, &v, &k, v[i], k[i]),
+                            ),
+                            _ => (
+                                Avx2::density_rate(p, &v, v[i]),
+                                Avx2::pressure_sum(p, &k, k[i]),
+                                Avx2::viscosity_sum(p, &v, &k, v[i], k[i]),
+                            ),
+                        }
+                    };
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let got: (f32, Vec3, (Vec3, Vec3, f32)) = unreachable!();
+                    let (r, ps, (av, ap, ar)) = got;
+                    let at = format!("particle {i}, {isa:?}, narrow {}", ch.narrow);
+                    assert!(
+                        (r - rate).abs() <= 1e-5 * rscale.max(1e-30),
+                        "{at}: rate {r} vs {rate}"
+                    );
+                    assert!(
+                        (ar - rate).abs() <= 1e-5 * rscale.max(1e-30),
+                        "{at}: rate {ar} vs {rate}"
+                    );
+                    assert!(close(ps, pres, pscale), "{at}: pressure {ps} vs {pres}");
+                    assert!(close(ap, pres, pscale), "{at}: pressure {ap} vs {pres}");
+                    assert!(close(av, visc, vscale), "{at}: viscosity {av} vs {visc}");
+                    checked[ch.narrow as usize] += 1;
+                }
+            }
+        }
+        // Both index kinds, for each vector set (none on a CPU without one).
+        assert!(
+            isas.is_empty() || (checked[0] > 20 && checked[1] > 1000),
+            "{checked:?}"
+        );
     }
 
     #[test]

@@ -14,8 +14,8 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::neighbors::{Chunk, Local, Pairs, split_mut, split_opt};
-use super::simd;
+use super::neighbors::{Chunk, Local, split_mut, split_opt};
+use super::simd::{self, Lanes};
 
 /// The divergence solve leaves particles with fewer neighbours (fluid and
 /// wall) alone, as SPlisHSPlasH does: at a deficient free surface the
@@ -47,44 +47,37 @@ pub fn apply_pressure(
     assert_eq!(v.len(), k.len());
     let parts = split_mut(chunks, v);
     let totals = split_opt(chunks, total.inspect(|t| assert_eq!(t.len(), k.len())));
-    let avx512 = simd::avx512();
+    let isa = simd::isa();
     chunks
         .par_iter()
         .zip(parts)
         .zip(totals)
-        .for_each(|((ch, out), total)| {
+        .for_each(|((ch, out), total)| match isa {
+            // SAFETY (both): the instruction set detected; list indices are particles of `k`.
             #[cfg(target_arch = "x86_64")]
-            if avx512 {
-                // SAFETY: AVX-512F checked; list indices are particles of `k`.
-                unsafe { apply_chunk_avx512(ch, local, k, out, total, dt) };
-                return;
-            }
-            let _ = avx512;
-            apply_chunk(ch, local, k, out, total, dt, |p, ki| {
-                let mut a = Vec3::ZERO;
-                for n in 0..p.len() {
-                    let (j, g) = p.get(n);
-                    a += g * (ki + k[j]);
-                }
-                a
-            });
+            simd::Isa::Avx512 => unsafe { apply_chunk_avx512(ch, local, k, out, total, dt) },
+            #[cfg(target_arch = "x86_64")]
+            simd::Isa::Avx2 => unsafe { apply_chunk_avx2(ch, local, k, out, total, dt) },
+            _ => apply_chunk::<simd::Scalar>(ch, local, k, out, total, dt),
         });
 }
 
-/// One chunk of [`apply_pressure`], with the fluid sum `sum(pairs, k_i)`.
+/// One chunk of [`apply_pressure`], with `L`'s fluid sum. Safe to call
+/// only where the CPU runs `L`'s instruction set and the chunk's list
+/// indices lie inside `k`, which the callers check.
 #[inline(always)]
-fn apply_chunk(
+fn apply_chunk<L: Lanes>(
     ch: &Chunk,
     local: &[Local],
     k: &[f32],
     out: &mut [Vec3],
     mut total: Option<&mut [f32]>,
     dt: f32,
-    sum: impl Fn(Pairs<'_>, f32) -> Vec3,
 ) {
     for i in ch.begin..ch.end {
         let ki = k[i];
-        let a = local[i].grad_b * (2.0 * ki) + sum(ch.of(i), ki);
+        // SAFETY: as the caller checks.
+        let a = local[i].grad_b * (2.0 * ki) + unsafe { L::pressure_sum(ch.of(i), k, ki) };
         out[i - ch.begin] -= a * dt;
         if let Some(t) = total.as_deref_mut() {
             t[i - ch.begin] += ki;
@@ -96,7 +89,7 @@ fn apply_chunk(
 /// vector sum is inlined (no call and register reset per particle).
 ///
 /// # Safety
-/// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `k`.
+/// AVX-512F and POPCNT (see `simd::isa`); the chunk's list indices lie inside `k`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,popcnt")]
 unsafe fn apply_chunk_avx512(
@@ -107,10 +100,24 @@ unsafe fn apply_chunk_avx512(
     total: Option<&mut [f32]>,
     dt: f32,
 ) {
-    // SAFETY: forwarded from the caller.
-    apply_chunk(ch, local, k, out, total, dt, |p, ki| unsafe {
-        simd::pressure_sum(p, k, ki)
-    });
+    apply_chunk::<simd::Avx512>(ch, local, k, out, total, dt);
+}
+
+/// [`apply_chunk`] compiled for AVX2 as a whole.
+///
+/// # Safety
+/// AVX2, FMA, F16C and POPCNT (see `simd::isa`); the chunk's list indices lie inside `k`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c,popcnt")]
+unsafe fn apply_chunk_avx2(
+    ch: &Chunk,
+    local: &[Local],
+    k: &[f32],
+    out: &mut [Vec3],
+    total: Option<&mut [f32]>,
+    dt: f32,
+) {
+    apply_chunk::<simd::Avx2>(ch, local, k, out, total, dt);
 }
 
 /// Rate of change of ρ_i/ρ0 from the velocities (static walls):
@@ -123,48 +130,36 @@ where
     // The lists index particles 0..n: the gathers below rely on v covering them.
     assert_eq!(out.len(), v.len());
     let parts = split_mut(chunks, out);
-    let avx512 = simd::avx512();
+    let isa = simd::isa();
     let sums: Vec<f64> = chunks
         .par_iter()
         .zip(parts)
-        .map(|(ch, out)| {
+        .map(|(ch, out)| match isa {
+            // SAFETY (both): the instruction set detected; list indices are particles of `v`.
             #[cfg(target_arch = "x86_64")]
-            if avx512 {
-                // SAFETY: AVX-512F checked; list indices are particles of `v`.
-                return unsafe { rate_chunk_avx512(ch, local, v, out, &f) };
-            }
-            let _ = avx512;
-            rate_chunk(ch, local, v, out, &f, |p, vi| {
-                let mut d = 0.0;
-                for n in 0..p.len() {
-                    let (j, g) = p.get(n);
-                    d += (vi - v[j]).dot(g);
-                }
-                d
-            })
+            simd::Isa::Avx512 => unsafe { rate_chunk_avx512(ch, local, v, out, &f) },
+            #[cfg(target_arch = "x86_64")]
+            simd::Isa::Avx2 => unsafe { rate_chunk_avx2(ch, local, v, out, &f) },
+            _ => rate_chunk::<simd::Scalar, F>(ch, local, v, out, &f),
         })
         .collect();
     // Chunk sums added in chunk order: independent of thread scheduling.
     sums.iter().sum()
 }
 
-/// One chunk of [`density_rate_pass`], with the fluid sum `sum(pairs, v_i)`.
+/// One chunk of [`density_rate_pass`], with `L`'s fluid sum. Safe to call
+/// only where the CPU runs `L`'s instruction set and the chunk's list
+/// indices lie inside `v`, which the callers check.
 #[inline(always)]
-fn rate_chunk<F>(
-    ch: &Chunk,
-    local: &[Local],
-    v: &[Vec3],
-    out: &mut [f32],
-    f: &F,
-    sum: impl Fn(Pairs<'_>, Vec3) -> f32,
-) -> f64
+fn rate_chunk<L: Lanes, F>(ch: &Chunk, local: &[Local], v: &[Vec3], out: &mut [f32], f: &F) -> f64
 where
     F: Fn(usize, f32) -> (f32, f64),
 {
     let mut s = 0.0;
     for i in ch.begin..ch.end {
         let vi = v[i];
-        let d = vi.dot(local[i].grad_b) + sum(ch.of(i), vi);
+        // SAFETY: as the caller checks.
+        let d = vi.dot(local[i].grad_b) + unsafe { L::density_rate(ch.of(i), v, vi) };
         let (o, e) = f(i, d);
         out[i - ch.begin] = o;
         s += e;
@@ -175,7 +170,7 @@ where
 /// [`rate_chunk`] compiled for AVX-512 as a whole (see [`apply_chunk_avx512`]).
 ///
 /// # Safety
-/// AVX-512F and POPCNT (see `simd::avx512`); the chunk's list indices lie inside `v`.
+/// AVX-512F and POPCNT (see `simd::isa`); the chunk's list indices lie inside `v`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,popcnt")]
 unsafe fn rate_chunk_avx512<F>(
@@ -188,10 +183,20 @@ unsafe fn rate_chunk_avx512<F>(
 where
     F: Fn(usize, f32) -> (f32, f64),
 {
-    // SAFETY: forwarded from the caller.
-    rate_chunk(ch, local, v, out, f, |p, vi| unsafe {
-        simd::density_rate(p, v, vi)
-    })
+    rate_chunk::<simd::Avx512, F>(ch, local, v, out, f)
+}
+
+/// [`rate_chunk`] compiled for AVX2 as a whole.
+///
+/// # Safety
+/// AVX2, FMA, F16C and POPCNT (see `simd::isa`); the chunk's list indices lie inside `v`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c,popcnt")]
+unsafe fn rate_chunk_avx2<F>(ch: &Chunk, local: &[Local], v: &[Vec3], out: &mut [f32], f: &F) -> f64
+where
+    F: Fn(usize, f32) -> (f32, f64),
+{
+    rate_chunk::<simd::Avx2, F>(ch, local, v, out, f)
 }
 
 /// The divergence solve's stiffness increment of particle `l` with density

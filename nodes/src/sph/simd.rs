@@ -1,35 +1,96 @@
-//! AVX-512 versions of the hot pair loops (neighbour-list build, the
-//! density-rate and pressure passes), selected at run time with
-//! [`avx512`]; the scalar loops in `neighbors` and `pressure` are the
-//! reference and the fallback. Each particle's sum runs over its list in
-//! 16-lane blocks and is reduced in a fixed lane order, so results do not
-//! depend on the number of threads (they differ from the scalar path in
-//! the last bits, as any reordered float sum does).
+//! Vector versions of the hot pair loops (neighbour-list build, the
+//! density-rate, pressure and viscosity passes) for AVX-512 (16 lanes) and
+//! AVX2 (8 lanes, with FMA and F16C), selected at run time with [`isa`]
+//! and reached through the [`Lanes`] trait, so each chunk loop is written
+//! once and compiled per instruction set; the scalar loops in `neighbors`
+//! and `pressure` are the reference and the fallback. Each particle's sum
+//! runs over its list in blocks of the lane width and is reduced in a fixed
+//! lane order, so results do not depend on the number of threads (they
+//! differ between instruction sets, and from the scalar path, in the last
+//! bits, as any reordered float sum does).
 
-/// Whether the AVX-512F loops can run on this CPU (detected once; they are
-/// compiled with POPCNT too, which every AVX-512 CPU has: the filters count
-/// their hits per block, and without it the count is a dozen shifts and
-/// adds), unless
-/// the environment variable `FERROFLOW_SPH_SCALAR` is set: then the scalar
-/// reference loops run everywhere (to test them on machines with AVX-512:
-/// `FERROFLOW_SPH_SCALAR=1 cargo test --release -p ferroflow-nodes sph`).
-#[inline]
-pub fn avx512() -> bool {
-    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+use glam::Vec3;
+use half::f16;
+
+use super::neighbors::Pairs;
+
+/// The instruction set the SPH pair loops run with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// The scalar reference loops.
+    Scalar,
+    /// 8 lanes: AVX2 with FMA, F16C and POPCNT (every x86-64 CPU since
+    /// Haswell / Zen has them all).
+    Avx2,
+    /// 16 lanes: AVX-512F with POPCNT (every AVX-512 CPU has it: the filters
+    /// count their hits per block, and without it the count is a dozen
+    /// shifts and adds).
+    Avx512,
+}
+
+/// The widest instruction set this CPU runs (detected once), or a narrower
+/// one the environment variable `FERROFLOW_SPH_ISA` asks for (`scalar`,
+/// `avx2`, `avx512`; to test the narrower loops on a wider CPU:
+/// `FERROFLOW_SPH_ISA=avx2 cargo test --release -p ferroflow-nodes sph`).
+/// `FERROFLOW_SPH_SCALAR` (any value) means `scalar`. A request the CPU
+/// cannot run, or an unknown name, falls back to the detected set (with a
+/// warning on stderr).
+pub fn isa() -> Isa {
+    static ON: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
     *ON.get_or_init(|| {
-        let scalar = std::env::var_os("FERROFLOW_SPH_SCALAR").is_some();
-        #[cfg(target_arch = "x86_64")]
-        {
-            !scalar
-                && std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("popcnt")
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            let _ = scalar;
-            false
+        let best = detected();
+        let asked = if std::env::var_os("FERROFLOW_SPH_SCALAR").is_some() {
+            Some("scalar".to_string())
+        } else {
+            std::env::var("FERROFLOW_SPH_ISA").ok()
+        };
+        let Some(asked) = asked else { return best };
+        let want = match asked.trim().to_ascii_lowercase().as_str() {
+            "scalar" => Some(Isa::Scalar),
+            "avx2" => Some(Isa::Avx2),
+            "avx512" => Some(Isa::Avx512),
+            _ => None,
+        };
+        match want {
+            Some(w) if rank(w) <= rank(best) => w,
+            _ => {
+                eprintln!(
+                    "warning: FERROFLOW_SPH_ISA={asked:?}: expected scalar, avx2 or avx512 \
+                     that this CPU runs (it runs up to {best:?}); using {best:?}"
+                );
+                best
+            }
         }
     })
+}
+
+fn rank(i: Isa) -> u8 {
+    match i {
+        Isa::Scalar => 0,
+        Isa::Avx2 => 1,
+        Isa::Avx512 => 2,
+    }
+}
+
+/// The widest instruction set of this CPU.
+fn detected() -> Isa {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        if has!("avx512f") && has!("popcnt") {
+            return Isa::Avx512;
+        }
+        if has!("avx2") && has!("fma") && has!("f16c") && has!("popcnt") {
+            return Isa::Avx2;
+        }
+    }
+    Isa::Scalar
+}
+
+/// Whether the AVX-512 loops run (see [`isa`]).
+#[inline]
+pub fn avx512() -> bool {
+    isa() == Isa::Avx512
 }
 
 /// Candidates within the support radius of one particle, compacted as
@@ -79,6 +140,266 @@ pub struct SplineConsts {
     /// The viscosity's ε h², m² (see `Chunk::cv`).
     pub eps: f32,
 }
+
+/// The vector loops of one instruction set ([`Avx512`], [`Avx2`]), so the
+/// chunk loops that call them are written once and compiled per set inside
+/// a `#[target_feature]` function of that set (where these inline). The
+/// pass sums also have a [`Scalar`] version, the reference loops.
+///
+/// # Safety
+/// Every method needs the CPU to run the implementor's instruction set
+/// (see [`isa`]), besides what each method states.
+pub trait Lanes {
+    /// Whether these are vector loops (the list build has its own scalar path).
+    const VECTOR: bool;
+
+    /// Compacts into `hits` the candidates (SoA `xs`, `ys`, `zs`, `ids`)
+    /// closer than √h2 to `p`, except the one whose index is `own`
+    /// (u32::MAX: none), and appends their indices to `idx_out`. Returns the
+    /// number of hits, in candidate order.
+    ///
+    /// # Safety
+    /// `hits` must hold `xs.len() + 16` slots.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn select(
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        ids: &[u32],
+        p: Vec3,
+        own: u32,
+        h2: f32,
+        hits: &mut Hits,
+        idx_out: IndexOut<'_>,
+    ) -> usize;
+
+    /// Keeps (in place, in order) the candidates closer than √h2 to the box
+    /// `lo..hi` (see the AVX-512 `cull_to_box`).
+    ///
+    /// # Safety
+    /// Each vector must have 16 slots of spare capacity.
+    unsafe fn cull_to_box(
+        x: &mut Vec<f32>,
+        y: &mut Vec<f32>,
+        z: &mut Vec<f32>,
+        idx: &mut Vec<u32>,
+        lo: Vec3,
+        hi: Vec3,
+        h2: f32,
+    );
+
+    /// Replaces `dst` and `idx` by the points `runs` of `src` and their
+    /// indices. Returns their number.
+    ///
+    /// # Safety
+    /// Each array of `src` must hold 32 readable elements past every run.
+    unsafe fn gather_runs(
+        src: [&[f32]; 3],
+        runs: &[(u32, u32)],
+        dst: [&mut Vec<f32>; 3],
+        idx: &mut Vec<u32>,
+    ) -> usize;
+
+    /// Kernel sums over the first `m` hits: (Σ V W, Σ V ∇W, Σ |V ∇W|²),
+    /// and if `STORE` each hit's V ∇W_ij and c_ij appended to `out`.
+    ///
+    /// # Safety
+    /// `hits` must hold `m + 16` slots; `out` is `Some` if `STORE`.
+    unsafe fn kernel_sums<const STORE: bool>(
+        hits: &Hits,
+        m: usize,
+        c: SplineConsts,
+        out: Option<[&mut Vec<f16>; 4]>,
+    ) -> (f32, Vec3, f32);
+
+    /// Σ_j (v_i − v_j)·V_j ∇W_ij over one particle's list, 1/s.
+    ///
+    /// # Safety
+    /// Every index of the list lies inside `v`.
+    unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32;
+
+    /// Σ_j (k_i + k_j) V_j ∇W_ij over one particle's list, m/s².
+    ///
+    /// # Safety
+    /// Every index of the list lies inside `kk`.
+    unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3;
+
+    /// The viscosity, pressure (if `kk` is not empty) and density-rate sums
+    /// of `forces::integrate_forces`' vector loop (see the AVX-512 one).
+    ///
+    /// # Safety
+    /// Every index of the list lies inside `v` and `kk` (unless empty).
+    unsafe fn viscosity_sum(
+        p: Pairs<'_>,
+        v: &[Vec3],
+        kk: &[f32],
+        vi: Vec3,
+        ki: f32,
+    ) -> (Vec3, Vec3, f32);
+}
+
+/// The AVX-512 loops (16 lanes).
+pub struct Avx512;
+/// The AVX2 loops (8 lanes, with FMA, F16C and POPCNT).
+pub struct Avx2;
+/// The scalar reference loops: the pass sums only (the list build and the
+/// viscosity pass have their own scalar paths).
+pub struct Scalar;
+
+impl Lanes for Scalar {
+    const VECTOR: bool = false;
+    unsafe fn select(
+        _: &[f32],
+        _: &[f32],
+        _: &[f32],
+        _: &[u32],
+        _: Vec3,
+        _: u32,
+        _: f32,
+        _: &mut Hits,
+        _: IndexOut<'_>,
+    ) -> usize {
+        unreachable!("the scalar list build filters on its own")
+    }
+    unsafe fn cull_to_box(
+        _: &mut Vec<f32>,
+        _: &mut Vec<f32>,
+        _: &mut Vec<f32>,
+        _: &mut Vec<u32>,
+        _: Vec3,
+        _: Vec3,
+        _: f32,
+    ) {
+        unreachable!("the scalar list build does not cull")
+    }
+    unsafe fn gather_runs(
+        _: [&[f32]; 3],
+        _: &[(u32, u32)],
+        _: [&mut Vec<f32>; 3],
+        _: &mut Vec<u32>,
+    ) -> usize {
+        unreachable!("the scalar list build gathers on its own")
+    }
+    unsafe fn kernel_sums<const STORE: bool>(
+        _: &Hits,
+        _: usize,
+        _: SplineConsts,
+        _: Option<[&mut Vec<f16>; 4]>,
+    ) -> (f32, Vec3, f32) {
+        unreachable!("the scalar list build sums on its own")
+    }
+    #[inline(always)]
+    unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        let mut d = 0.0;
+        for n in 0..p.len() {
+            let (j, g) = p.get(n);
+            d += (vi - v[j]).dot(g);
+        }
+        d
+    }
+    #[inline(always)]
+    unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
+        let mut a = Vec3::ZERO;
+        for n in 0..p.len() {
+            let (j, g) = p.get(n);
+            a += g * (ki + kk[j]);
+        }
+        a
+    }
+    unsafe fn viscosity_sum(
+        _: Pairs<'_>,
+        _: &[Vec3],
+        _: &[f32],
+        _: Vec3,
+        _: f32,
+    ) -> (Vec3, Vec3, f32) {
+        unreachable!("the scalar viscosity pass has its own loop")
+    }
+}
+
+/// Forwards the [`Lanes`] methods to a module's functions of the same names.
+#[cfg(target_arch = "x86_64")]
+macro_rules! forward_lanes {
+    ($t:ty, $m:ident) => {
+        impl Lanes for $t {
+            const VECTOR: bool = true;
+            #[inline(always)]
+            unsafe fn select(
+                xs: &[f32],
+                ys: &[f32],
+                zs: &[f32],
+                ids: &[u32],
+                p: Vec3,
+                own: u32,
+                h2: f32,
+                hits: &mut Hits,
+                idx_out: IndexOut<'_>,
+            ) -> usize {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::select(xs, ys, zs, ids, p, own, h2, hits, idx_out) }
+            }
+            #[inline(always)]
+            unsafe fn cull_to_box(
+                x: &mut Vec<f32>,
+                y: &mut Vec<f32>,
+                z: &mut Vec<f32>,
+                idx: &mut Vec<u32>,
+                lo: Vec3,
+                hi: Vec3,
+                h2: f32,
+            ) {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::cull_to_box(x, y, z, idx, lo, hi, h2) }
+            }
+            #[inline(always)]
+            unsafe fn gather_runs(
+                src: [&[f32]; 3],
+                runs: &[(u32, u32)],
+                dst: [&mut Vec<f32>; 3],
+                idx: &mut Vec<u32>,
+            ) -> usize {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::gather_runs(src, runs, dst, idx) }
+            }
+            #[inline(always)]
+            unsafe fn kernel_sums<const STORE: bool>(
+                hits: &Hits,
+                m: usize,
+                c: SplineConsts,
+                out: Option<[&mut Vec<f16>; 4]>,
+            ) -> (f32, Vec3, f32) {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::kernel_sums::<STORE>(hits, m, c, out) }
+            }
+            #[inline(always)]
+            unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::density_rate(p, v, vi) }
+            }
+            #[inline(always)]
+            unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::pressure_sum(p, kk, ki) }
+            }
+            #[inline(always)]
+            unsafe fn viscosity_sum(
+                p: Pairs<'_>,
+                v: &[Vec3],
+                kk: &[f32],
+                vi: Vec3,
+                ki: f32,
+            ) -> (Vec3, Vec3, f32) {
+                // SAFETY: forwarded from the caller.
+                unsafe { $m::viscosity_sum(p, v, kk, vi, ki) }
+            }
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+forward_lanes!(Avx512, x86);
+#[cfg(target_arch = "x86_64")]
+forward_lanes!(Avx2, avx2);
 
 #[cfg(target_arch = "x86_64")]
 pub use x86::*;
@@ -828,6 +1149,749 @@ mod x86 {
     }
 }
 
+/// The AVX2 loops (8 lanes): the AVX-512 ones of `x86` with the same
+/// operations in the same order per lane, blocks of 8 instead of 16. AVX2
+/// has no masks and no compress: lane masks are all-ones lanes of a vector
+/// (`maskload` reads only those), and the filters compact their hits with
+/// a permutation looked up from the hit bits ([`COMPACT`]).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::super::neighbors::{CV_MAX, Chunk, Index, Pairs};
+    use super::{Hits, IndexOut, SplineConsts};
+    use glam::Vec3;
+    use half::f16;
+    use std::arch::x86_64::*;
+
+    /// For each 8-bit hit mask, the lanes of its set bits in order, as
+    /// 4-bit fields (field k: the source lane of output lane k), for
+    /// `_mm256_permutevar8x32_*` (which reads the low 3 bits of each lane).
+    pub(super) static COMPACT: [u32; 256] = {
+        let mut t = [0u32; 256];
+        let mut m = 0;
+        while m < 256 {
+            let (mut v, mut k, mut lane) = (0u32, 0, 0);
+            while lane < 8 {
+                if m & (1 << lane) != 0 {
+                    v |= (lane as u32) << (4 * k);
+                    k += 1;
+                }
+                lane += 1;
+            }
+            t[m] = v;
+            m += 1;
+        }
+        t
+    };
+
+    /// The permutation that moves the lanes of `bits` to the front, in order.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    fn compaction(bits: u32) -> __m256i {
+        _mm256_srlv_epi32(
+            _mm256_set1_epi32(COMPACT[bits as usize & 0xff] as i32),
+            _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28),
+        )
+    }
+
+    /// All-ones in lanes `0..rem` (all 8 if `rem >= 8`), zero elsewhere.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    fn tail(rem: usize) -> __m256i {
+        let r = rem.min(8) as i32;
+        _mm256_cmpgt_epi32(
+            _mm256_set1_epi32(r),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        )
+    }
+
+    /// Lanes `k..k + 8` of a half-precision pair array as f32, lanes outside
+    /// `lanes` zero.
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `k + 8 <= a.len()`
+    /// (the lists' padding, see `Pairs`).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn load_half(a: &[f16], k: usize, lanes: __m256i) -> __m256 {
+        debug_assert!(k + 8 <= a.len());
+        // SAFETY: 8 elements (16 bytes) from k lie inside `a`, as promised.
+        unsafe {
+            let h = _mm_loadu_si128(a.as_ptr().add(k) as *const __m128i);
+            _mm256_and_ps(_mm256_cvtph_ps(h), _mm256_castsi256_ps(lanes))
+        }
+    }
+
+    /// Stores 8 lanes as half precision at `p` (round to nearest even).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `p` valid for 8 writes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn store_half(p: *mut f16, v: __m256) {
+        // SAFETY: forwarded from the caller.
+        unsafe {
+            _mm_storeu_si128(
+                p as *mut __m128i,
+                _mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(v),
+            )
+        }
+    }
+
+    /// The neighbour indices `k..k + 8` of a list, lanes outside `lanes` zero.
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); lanes of `lanes` lie
+    /// in the list, and a narrow list runs 8 entries past `k` (its padding,
+    /// see `Pairs::padded`).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn load_index(p: &Pairs<'_>, k: usize, lanes: __m256i) -> __m256i {
+        // SAFETY: as the caller promises (`maskload` reads only the lanes of `lanes`).
+        unsafe {
+            match p.idx {
+                Index::Narrow { rel, base, .. } => {
+                    debug_assert!(k + 8 <= rel.len());
+                    let r = _mm_loadu_si128(rel.as_ptr().add(k) as *const __m128i);
+                    _mm256_and_si256(
+                        _mm256_add_epi32(_mm256_cvtepu16_epi32(r), _mm256_set1_epi32(base as i32)),
+                        lanes,
+                    )
+                }
+                Index::Wide(w) => _mm256_maskload_epi32(w.as_ptr().add(k) as *const i32, lanes),
+            }
+        }
+    }
+
+    /// The lane sums of eight vectors at once, each in the tree order of
+    /// [`hsum`] (lane k with k + 4, then k + 2, k + 1), so bitwise the same
+    /// as eight calls.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub fn hsum8(v: [__m256; 8]) -> [f32; 8] {
+        // k + k + 4: pairs (a, b) → [a0+a4, a1+a5, a2+a6, a3+a7 | b0+b4, …].
+        let l1 = |a: __m256, b: __m256| {
+            _mm256_add_ps(
+                _mm256_permute2f128_ps::<0x20>(a, b),
+                _mm256_permute2f128_ps::<0x31>(a, b),
+            )
+        };
+        let (s01, s23, s45, s67) = (
+            l1(v[0], v[1]),
+            l1(v[2], v[3]),
+            l1(v[4], v[5]),
+            l1(v[6], v[7]),
+        );
+        // k + k + 2: per 128-bit half, [x0+x2, x1+x3, y0+y2, y1+y3] (half 0:
+        // x = vector 0 / 4, y = 2 / 6 of the pair; half 1: 1 / 5, 3 / 7).
+        let l2 = |a: __m256, b: __m256| {
+            _mm256_add_ps(
+                _mm256_shuffle_ps::<0b01_00_01_00>(a, b),
+                _mm256_shuffle_ps::<0b11_10_11_10>(a, b),
+            )
+        };
+        let (t0, t1) = (l2(s01, s23), l2(s45, s67));
+        // k + k + 1: half 0 holds the sums of vectors 0, 2, 4, 6, half 1 of 1, 3, 5, 7.
+        let w = _mm256_hadd_ps(t0, t1);
+        let r = _mm256_permutevar8x32_ps(w, _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7));
+        let mut out = [0.0f32; 8];
+        // SAFETY: 8 floats into an 8-float array.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), r) };
+        out
+    }
+
+    /// The sum of the lanes of `v`: lane k with k + 4, then k + 2, k + 1
+    /// (the tree of [`hsum8`]).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub fn hsum(v: __m256) -> f32 {
+        let a = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+        let b = _mm_add_ps(a, _mm_movehl_ps(a, a));
+        let c = _mm_add_ss(b, _mm_shuffle_ps::<0b01_01_01_01>(b, b));
+        _mm_cvtss_f32(c)
+    }
+
+    /// r² = (dx² + dy²) + dz²: the scalar filter's operations and order.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    fn sq3(dx: __m256, dy: __m256, dz: __m256) -> __m256 {
+        _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+            _mm256_mul_ps(dz, dz),
+        )
+    }
+
+    /// AVX2 `select` (see `Lanes::select`).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `hits` must hold
+    /// `xs.len() + 16` slots.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn select(
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        ids: &[u32],
+        p: Vec3,
+        own: u32,
+        h2: f32,
+        hits: &mut Hits,
+        mut idx_out: IndexOut<'_>,
+    ) -> usize {
+        let n = xs.len();
+        assert!(ys.len() == n && zs.len() == n && ids.len() == n);
+        assert!(hits.dx.len() >= n + 16);
+        assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16);
+        let (io, io16, vbase) = match &mut idx_out {
+            IndexOut::Wide(o) => {
+                o.reserve(n + 16);
+                (
+                    o.as_mut_ptr().wrapping_add(o.len()) as *mut i32,
+                    std::ptr::null_mut(),
+                    0,
+                )
+            }
+            IndexOut::Narrow(o, base) => {
+                assert!(o.len() >= Chunk::PAD);
+                o.reserve(n + 32);
+                let at = o.len() - Chunk::PAD;
+                (std::ptr::null_mut(), o.as_mut_ptr().wrapping_add(at), *base)
+            }
+            IndexOut::None => (std::ptr::null_mut(), std::ptr::null_mut(), 0),
+        };
+        let vbase = _mm256_set1_epi32(vbase as i32);
+        let (px, py, pz) = (
+            _mm256_set1_ps(p.x),
+            _mm256_set1_ps(p.y),
+            _mm256_set1_ps(p.z),
+        );
+        let (vh2, vown) = (_mm256_set1_ps(h2), _mm256_set1_epi32(own as i32));
+        let mut m = 0usize;
+        let mut k = 0usize;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads read only lanes k..n, inside the slices;
+            // the stores write 8 lanes at m ≤ k, inside the n + 16 slots
+            // (indices: the n + 16, resp. n + 32, reserved).
+            unsafe {
+                let x = _mm256_maskload_ps(xs.as_ptr().add(k), lanes);
+                let y = _mm256_maskload_ps(ys.as_ptr().add(k), lanes);
+                let z = _mm256_maskload_ps(zs.as_ptr().add(k), lanes);
+                let id = _mm256_maskload_epi32(ids.as_ptr().add(k) as *const i32, lanes);
+                let (dx, dy, dz) = (
+                    _mm256_sub_ps(px, x),
+                    _mm256_sub_ps(py, y),
+                    _mm256_sub_ps(pz, z),
+                );
+                let near = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(sq3(dx, dy, dz), vh2));
+                let own = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(id, vown)));
+                let live = _mm256_movemask_ps(_mm256_castsi256_ps(lanes));
+                let bits = (near & !own & live) as u32;
+                let perm = compaction(bits);
+                _mm256_storeu_ps(
+                    hits.dx.as_mut_ptr().add(m),
+                    _mm256_permutevar8x32_ps(dx, perm),
+                );
+                _mm256_storeu_ps(
+                    hits.dy.as_mut_ptr().add(m),
+                    _mm256_permutevar8x32_ps(dy, perm),
+                );
+                _mm256_storeu_ps(
+                    hits.dz.as_mut_ptr().add(m),
+                    _mm256_permutevar8x32_ps(dz, perm),
+                );
+                let ids = _mm256_permutevar8x32_epi32(id, perm);
+                if !io.is_null() {
+                    _mm256_storeu_si256(io.add(m) as *mut __m256i, ids);
+                }
+                if !io16.is_null() {
+                    // Offsets below 2¹⁶ in the hit lanes (the chunk is narrow):
+                    // the unsigned saturation keeps them; lanes past the hits
+                    // are overwritten (or are the padding restored below).
+                    let rel = _mm256_sub_epi32(ids, vbase);
+                    let packed = _mm_packus_epi32(
+                        _mm256_castsi256_si128(rel),
+                        _mm256_extracti128_si256::<1>(rel),
+                    );
+                    _mm_storeu_si128(io16.add(m) as *mut __m128i, packed);
+                }
+                m += bits.count_ones() as usize;
+            }
+            k += 8;
+        }
+        match idx_out {
+            // SAFETY: m ≤ n indices were written into the reserved capacity.
+            IndexOut::Wide(o) => unsafe { o.set_len(o.len() + m) },
+            IndexOut::Narrow(o, _) => {
+                // SAFETY: the blocks wrote from the old padding on; 16 zeros
+                // after the m offsets restore it, inside the n + 32 reserved.
+                unsafe {
+                    _mm256_storeu_si256(io16.add(m) as *mut __m256i, _mm256_setzero_si256());
+                    o.set_len(o.len() + m);
+                }
+            }
+            IndexOut::None => {}
+        }
+        m
+    }
+
+    /// AVX2 `cull_to_box` (see the AVX-512 one: same test, so the lists
+    /// come out the same).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub unsafe fn cull_to_box(
+        x: &mut Vec<f32>,
+        y: &mut Vec<f32>,
+        z: &mut Vec<f32>,
+        idx: &mut Vec<u32>,
+        lo: Vec3,
+        hi: Vec3,
+        h2: f32,
+    ) {
+        let n = x.len();
+        assert!(y.len() == n && z.len() == n && idx.len() == n);
+        for c in [x.capacity(), y.capacity(), z.capacity(), idx.capacity()] {
+            assert!(c >= n + 16);
+        }
+        let zero = _mm256_setzero_ps();
+        let (lx, ly, lz) = (
+            _mm256_set1_ps(lo.x),
+            _mm256_set1_ps(lo.y),
+            _mm256_set1_ps(lo.z),
+        );
+        let (hx, hy, hz) = (
+            _mm256_set1_ps(hi.x),
+            _mm256_set1_ps(hi.y),
+            _mm256_set1_ps(hi.z),
+        );
+        let vh2 = _mm256_set1_ps(h2);
+        // Per axis: how far the candidate lies outside the box (≥ 0).
+        let out = |c: __m256, l: __m256, h: __m256| {
+            _mm256_max_ps(
+                _mm256_max_ps(_mm256_sub_ps(l, c), _mm256_sub_ps(c, h)),
+                zero,
+            )
+        };
+        let (px, py, pz, pi) = (
+            x.as_mut_ptr(),
+            y.as_mut_ptr(),
+            z.as_mut_ptr(),
+            idx.as_mut_ptr() as *mut i32,
+        );
+        let mut m = 0usize;
+        let mut k = 0usize;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: masked loads of lanes k..n; the whole-vector stores write
+            // m..m + 8 with m ≤ k: elements already read, or spare capacity
+            // (≥ n + 16, asserted).
+            unsafe {
+                let cx = _mm256_maskload_ps(px.add(k), lanes);
+                let cy = _mm256_maskload_ps(py.add(k), lanes);
+                let cz = _mm256_maskload_ps(pz.add(k), lanes);
+                let ci = _mm256_maskload_epi32(pi.add(k), lanes);
+                let d2 = sq3(out(cx, lx, hx), out(cy, ly, hy), out(cz, lz, hz));
+                let near = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(d2, vh2));
+                let live = _mm256_movemask_ps(_mm256_castsi256_ps(lanes));
+                let bits = (near & live) as u32;
+                let perm = compaction(bits);
+                _mm256_storeu_ps(px.add(m), _mm256_permutevar8x32_ps(cx, perm));
+                _mm256_storeu_ps(py.add(m), _mm256_permutevar8x32_ps(cy, perm));
+                _mm256_storeu_ps(pz.add(m), _mm256_permutevar8x32_ps(cz, perm));
+                _mm256_storeu_si256(
+                    pi.add(m) as *mut __m256i,
+                    _mm256_permutevar8x32_epi32(ci, perm),
+                );
+                m += bits.count_ones() as usize;
+            }
+            k += 8;
+        }
+        // SAFETY: m ≤ n, all written.
+        unsafe {
+            x.set_len(m);
+            y.set_len(m);
+            z.set_len(m);
+            idx.set_len(m);
+        }
+    }
+
+    /// AVX2 `gather_runs`: four whole 8-lane blocks per run (32 elements,
+    /// as the AVX-512 one's two of 16), more only for longer runs.
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); each array of `src`
+    /// must hold 32 readable elements past the end of every run (padding).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub unsafe fn gather_runs(
+        src: [&[f32]; 3],
+        runs: &[(u32, u32)],
+        dst: [&mut Vec<f32>; 3],
+        idx: &mut Vec<u32>,
+    ) -> usize {
+        let total: usize = runs.iter().map(|&(a, b)| (b - a) as usize).sum();
+        let [dx, dy, dz] = dst;
+        for d in [&mut *dx, &mut *dy, &mut *dz] {
+            d.clear();
+            d.reserve(total + 32);
+        }
+        idx.clear();
+        idx.reserve(total + 32);
+        let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let (ox, oy, oz, oi) = (
+            dx.as_mut_ptr(),
+            dy.as_mut_ptr(),
+            dz.as_mut_ptr(),
+            idx.as_mut_ptr() as *mut __m256i,
+        );
+        let mut m = 0usize;
+        for &(a, b) in runs {
+            let (a, b) = (a as usize, b as usize);
+            assert!(a <= b && src.iter().all(|s| b + 32 <= s.len()));
+            let mut k = a;
+            // SAFETY: reads stay within b + 32 ≤ len (asserted); writes stay
+            // within m + (b − a) + 32 ≤ total + 32, the reserved capacity.
+            unsafe {
+                loop {
+                    for o in [0, 8, 16, 24] {
+                        let at = k + o;
+                        _mm256_storeu_ps(ox.add(m + o), _mm256_loadu_ps(src[0].as_ptr().add(at)));
+                        _mm256_storeu_ps(oy.add(m + o), _mm256_loadu_ps(src[1].as_ptr().add(at)));
+                        _mm256_storeu_ps(oz.add(m + o), _mm256_loadu_ps(src[2].as_ptr().add(at)));
+                        _mm256_storeu_si256(
+                            (oi as *mut i32).add(m + o) as *mut __m256i,
+                            _mm256_add_epi32(_mm256_set1_epi32(at as i32), iota),
+                        );
+                    }
+                    let done = (b - k).min(32);
+                    m += done;
+                    k += done;
+                    if k >= b {
+                        break;
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(m, total);
+        // SAFETY: the first `total` elements were written above.
+        unsafe {
+            dx.set_len(total);
+            dy.set_len(total);
+            dz.set_len(total);
+            idx.set_len(total);
+        }
+        total
+    }
+
+    /// AVX2 `kernel_sums` (see the AVX-512 one).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `hits` must hold
+    /// `m + 16` slots; `out` is `Some` if `STORE`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub unsafe fn kernel_sums<const STORE: bool>(
+        hits: &Hits,
+        m: usize,
+        c: SplineConsts,
+        mut out: Option<[&mut Vec<f16>; 4]>,
+    ) -> (f32, Vec3, f32) {
+        assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
+        assert_eq!(out.is_some(), STORE);
+        // Written over the padding at the end of the lists (see `Chunk::PAD`).
+        let end = |o: &mut Vec<f16>| {
+            assert!(o.len() >= Chunk::PAD);
+            o.reserve(m + 32);
+            o.as_mut_ptr().wrapping_add(o.len() - Chunk::PAD)
+        };
+        let null = std::ptr::null_mut;
+        let (px, py, pz, pc) = match out.as_mut() {
+            Some([ox, oy, oz, oc]) => (end(ox), end(oy), end(oz), end(oc)),
+            None => (null(), null(), null(), null()),
+        };
+        let s = _mm256_set1_ps;
+        let (eps, inv_h, lv, r_min) = (s(c.eps), s(c.inv_h), s(c.lv), s(c.r_min));
+        let (one, half, two, three, six) = (s(1.0), s(0.5), s(2.0), s(3.0), s(6.0));
+        let (cmin, cmax) = (s(-CV_MAX), s(CV_MAX));
+        let zero = _mm256_setzero_ps();
+        let (mut w_acc, mut gx_acc, mut gy_acc, mut gz_acc, mut sq_acc) =
+            (zero, zero, zero, zero, zero);
+        let mut k = 0;
+        while k < m {
+            let lanes = _mm256_castsi256_ps(tail(m - k));
+            // SAFETY: masked loads of lanes k..m, full stores inside the m + 32 reserved.
+            unsafe {
+                let li = _mm256_castps_si256(lanes);
+                let dx = _mm256_maskload_ps(hits.dx.as_ptr().add(k), li);
+                let dy = _mm256_maskload_ps(hits.dy.as_ptr().add(k), li);
+                let dz = _mm256_maskload_ps(hits.dz.as_ptr().add(k), li);
+                let r2 = sq3(dx, dy, dz);
+                let r = _mm256_sqrt_ps(r2);
+                let q = _mm256_mul_ps(r, inv_h);
+                let a = _mm256_sub_ps(one, q);
+                let near = _mm256_cmp_ps::<_CMP_LE_OQ>(q, half);
+                // near: 6q²(q − 1) + 1, far: 2a³
+                let w_near = _mm256_add_ps(
+                    _mm256_mul_ps(
+                        _mm256_mul_ps(six, _mm256_mul_ps(q, q)),
+                        _mm256_sub_ps(q, one),
+                    ),
+                    one,
+                );
+                let w_far = _mm256_mul_ps(_mm256_mul_ps(two, a), _mm256_mul_ps(a, a));
+                let w = _mm256_blendv_ps(w_far, w_near, near);
+                // near: (3q − 2)q, far: −a²
+                let g_near = _mm256_mul_ps(_mm256_sub_ps(_mm256_mul_ps(three, q), two), q);
+                let g_far = _mm256_sub_ps(zero, _mm256_mul_ps(a, a));
+                let g = _mm256_blendv_ps(g_far, g_near, near);
+                let ok = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(r, r_min), lanes);
+                let inv_r = _mm256_and_ps(_mm256_div_ps(one, r), ok);
+                let gs = _mm256_mul_ps(_mm256_mul_ps(lv, g), inv_r);
+                w_acc = _mm256_add_ps(w_acc, _mm256_and_ps(w, lanes));
+                let (gx, gy, gz) = (
+                    _mm256_mul_ps(dx, gs),
+                    _mm256_mul_ps(dy, gs),
+                    _mm256_mul_ps(dz, gs),
+                );
+                if STORE {
+                    // Lanes past m hold zeros (their d is 0, so are g and c).
+                    store_half(px.add(k), gx);
+                    store_half(py.add(k), gy);
+                    store_half(pz.add(k), gz);
+                    // c = 1/(s (r² + ε h²)), 0 where s = 0, clamped (see `Chunk::cv`).
+                    let s_ok = _mm256_and_ps(_mm256_cmp_ps::<_CMP_NEQ_OQ>(gs, zero), lanes);
+                    let cv = _mm256_and_ps(
+                        _mm256_div_ps(one, _mm256_mul_ps(gs, _mm256_add_ps(r2, eps))),
+                        s_ok,
+                    );
+                    let cv = _mm256_min_ps(_mm256_max_ps(cv, cmin), cmax);
+                    store_half(pc.add(k), cv);
+                }
+                gx_acc = _mm256_add_ps(gx_acc, gx);
+                gy_acc = _mm256_add_ps(gy_acc, gy);
+                gz_acc = _mm256_add_ps(gz_acc, gz);
+                sq_acc = _mm256_add_ps(sq_acc, sq3(gx, gy, gz));
+            }
+            k += 8;
+        }
+        if let Some(o) = out {
+            let full = m.div_ceil(8) * 8;
+            for (o, p) in o.into_iter().zip([px, py, pz, pc]) {
+                // SAFETY: the blocks wrote `full` values from p (zeros past m),
+                // these two blocks of zeros the 16 after them: m values and PAD
+                // zeros, inside the m + 32 reserved past the old end.
+                unsafe {
+                    store_half(p.add(full), zero);
+                    store_half(p.add(full + 8), zero);
+                    o.set_len(o.len() + m);
+                }
+            }
+        }
+        let [w, gx, gy, gz, sq, ..] =
+            hsum8([w_acc, gx_acc, gy_acc, gz_acc, sq_acc, zero, zero, zero]);
+        (c.kv * w, Vec3::new(gx, gy, gz), sq)
+    }
+
+    /// Gathers the `Vec3`s at `idx3` (indices already × 3) as three vectors
+    /// of components: x and y together as 64-bit elements (two 4-lane
+    /// gathers, then a de-interleave), z alone: 16 element loads instead of 24.
+    ///
+    /// # Safety
+    /// Every lane of `mask` must index inside `base`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn gather3(base: &[Vec3], idx3: __m256i, mask: __m256i) -> (__m256, __m256, __m256) {
+        let p = base.as_ptr() as *const f32;
+        let (z, zd) = (_mm256_setzero_ps(), _mm256_setzero_pd());
+        // SAFETY: the caller guarantees the indices; Vec3 is three packed f32,
+        // so (x, y) are 8 bytes at byte offset 4 × idx3 (gathers need no alignment).
+        unsafe {
+            let (i_lo, i_hi) = (
+                _mm256_castsi256_si128(idx3),
+                _mm256_extracti128_si256::<1>(idx3),
+            );
+            let (m_lo, m_hi) = (
+                _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm256_castsi256_si128(mask))),
+                _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(mask))),
+            );
+            let lo = _mm256_castpd_ps(_mm256_mask_i32gather_pd::<4>(
+                zd,
+                p as *const f64,
+                i_lo,
+                m_lo,
+            ));
+            let hi = _mm256_castpd_ps(_mm256_mask_i32gather_pd::<4>(
+                zd,
+                p as *const f64,
+                i_hi,
+                m_hi,
+            ));
+            // lo = x0 y0 x1 y1 | x2 y2 x3 y3, hi = x4 y4 x5 y5 | x6 y6 x7 y7:
+            // even elements x0 x1 x4 x5 | x2 x3 x6 x7, then 64-bit pairs 0 2 1 3.
+            let ev = _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi);
+            let od = _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi);
+            let fix = |v: __m256| {
+                _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(v)))
+            };
+            (
+                fix(ev),
+                fix(od),
+                _mm256_mask_i32gather_ps::<4>(z, p.add(2), idx3, _mm256_castsi256_ps(mask)),
+            )
+        }
+    }
+
+    /// AVX2 `density_rate` (see the AVX-512 one).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
+    /// list lies inside `v`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        let (vx, vy, vz) = (
+            _mm256_set1_ps(vi.x),
+            _mm256_set1_ps(vi.y),
+            _mm256_set1_ps(vi.z),
+        );
+        let mut acc = _mm256_setzero_ps();
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
+            unsafe {
+                let j = load_index(&p, k, lanes);
+                let gx = load_half(p.gx, k, lanes);
+                let gy = load_half(p.gy, k, lanes);
+                let gz = load_half(p.gz, k, lanes);
+                let j3 = _mm256_add_epi32(j, _mm256_add_epi32(j, j));
+                let (ux, uy, uz) = gather3(v, j3, lanes);
+                let d = _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
+                        _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
+                    ),
+                    _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
+                );
+                acc = _mm256_add_ps(acc, d);
+            }
+            k += 8;
+        }
+        hsum(acc)
+    }
+
+    /// AVX2 `pressure_sum` (see the AVX-512 one).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
+    /// list lies inside `kk`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        let vki = _mm256_set1_ps(ki);
+        let z = _mm256_setzero_ps();
+        let (mut ax, mut ay, mut az) = (z, z, z);
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
+            unsafe {
+                let j = load_index(&p, k, lanes);
+                let kj =
+                    _mm256_mask_i32gather_ps::<4>(z, kk.as_ptr(), j, _mm256_castsi256_ps(lanes));
+                let s = _mm256_add_ps(vki, kj);
+                ax = _mm256_add_ps(ax, _mm256_mul_ps(load_half(p.gx, k, lanes), s));
+                ay = _mm256_add_ps(ay, _mm256_mul_ps(load_half(p.gy, k, lanes), s));
+                az = _mm256_add_ps(az, _mm256_mul_ps(load_half(p.gz, k, lanes), s));
+            }
+            k += 8;
+        }
+        let [x, y, z, ..] = hsum8([ax, ay, az, z, z, z, z, z]);
+        Vec3::new(x, y, z)
+    }
+
+    /// AVX2 `viscosity_sum` (see the AVX-512 one).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
+    /// list lies inside `v` and `kk` (unless empty).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    pub unsafe fn viscosity_sum(
+        p: Pairs<'_>,
+        v: &[Vec3],
+        kk: &[f32],
+        vi: Vec3,
+        ki: f32,
+    ) -> (Vec3, Vec3, f32) {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        let warm = !kk.is_empty();
+        let (vx, vy, vz) = (
+            _mm256_set1_ps(vi.x),
+            _mm256_set1_ps(vi.y),
+            _mm256_set1_ps(vi.z),
+        );
+        let vki = _mm256_set1_ps(ki);
+        let z = _mm256_setzero_ps();
+        let (mut ax, mut ay, mut az) = (z, z, z);
+        let (mut px, mut py, mut pz) = (z, z, z);
+        let mut rate = z;
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
+            unsafe {
+                let j = load_index(&p, k, lanes);
+                let j3 = _mm256_add_epi32(j, _mm256_add_epi32(j, j));
+                let (ux, uy, uz) = gather3(v, j3, lanes);
+                let gx = load_half(p.gx, k, lanes);
+                let gy = load_half(p.gy, k, lanes);
+                let gz = load_half(p.gz, k, lanes);
+                let c = load_half(p.cv, k, lanes);
+                let vg = _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
+                        _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
+                    ),
+                    _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
+                );
+                rate = _mm256_add_ps(rate, vg);
+                let f = _mm256_mul_ps(vg, c);
+                ax = _mm256_add_ps(ax, _mm256_mul_ps(gx, f));
+                ay = _mm256_add_ps(ay, _mm256_mul_ps(gy, f));
+                az = _mm256_add_ps(az, _mm256_mul_ps(gz, f));
+                if warm {
+                    let kj = _mm256_mask_i32gather_ps::<4>(
+                        z,
+                        kk.as_ptr(),
+                        j,
+                        _mm256_castsi256_ps(lanes),
+                    );
+                    let s = _mm256_add_ps(vki, kj);
+                    px = _mm256_add_ps(px, _mm256_mul_ps(gx, s));
+                    py = _mm256_add_ps(py, _mm256_mul_ps(gy, s));
+                    pz = _mm256_add_ps(pz, _mm256_mul_ps(gz, s));
+                }
+            }
+            k += 8;
+        }
+        let [ax, ay, az, px, py, pz, rate, _] = hsum8([ax, ay, az, px, py, pz, rate, z]);
+        (Vec3::new(ax, ay, az), Vec3::new(px, py, pz), rate)
+    }
+}
+
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
@@ -869,5 +1933,53 @@ mod tests {
         }
         // The data can tell orders apart (else the bitwise check proves nothing).
         assert!(differs_from_serial > 100, "{differs_from_serial}");
+    }
+
+    /// The AVX2 joint lane sums against single ones, as above for AVX-512.
+    #[test]
+    fn avx2_joint_lane_sums_match_single_ones_bitwise() {
+        if rank(detected()) < rank(Isa::Avx2) {
+            return;
+        }
+        let mut s = 7u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+            u * 10f32.powi(((s >> 20) % 7) as i32 - 3)
+        };
+        let mut differs_from_serial = 0;
+        for _ in 0..400 {
+            let lanes: Vec<[f32; 8]> = (0..8).map(|_| std::array::from_fn(|_| rnd())).collect();
+            // SAFETY: AVX2 checked above; 8-float arrays.
+            let (joint, single) = unsafe {
+                let v: [__m256; 8] = std::array::from_fn(|k| _mm256_loadu_ps(lanes[k].as_ptr()));
+                (super::avx2::hsum8(v), v.map(|x| super::avx2::hsum(x)))
+            };
+            for k in 0..8 {
+                assert_eq!(joint[k].to_bits(), single[k].to_bits(), "vector {k}");
+                let exact: f64 = lanes[k].iter().map(|&x| x as f64).sum();
+                let scale: f64 = lanes[k].iter().map(|&x| x.abs() as f64).sum();
+                assert!(
+                    (joint[k] as f64 - exact).abs() <= 1e-6 * scale,
+                    "vector {k}: {} vs {exact}",
+                    joint[k]
+                );
+                let serial: f32 = lanes[k].iter().sum();
+                differs_from_serial += (serial != joint[k]) as usize;
+            }
+        }
+        assert!(differs_from_serial > 100, "{differs_from_serial}");
+    }
+
+    /// The hit compaction table: each entry lists the set bits' lanes in order.
+    #[test]
+    fn compaction_table_lists_set_lanes_in_order() {
+        for (m, &v) in super::avx2::COMPACT.iter().enumerate() {
+            let want: Vec<u32> = (0..8).filter(|l| m & (1 << l) != 0).collect();
+            let got: Vec<u32> = (0..want.len()).map(|k| (v >> (4 * k)) & 0xf).collect();
+            assert_eq!(got, want, "mask {m:08b}");
+        }
     }
 }

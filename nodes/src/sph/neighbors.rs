@@ -206,6 +206,9 @@ pub struct Chunk {
     pub nbr: Vec<u32>,
     pub base: u32,
     pub narrow: bool,
+    /// Every neighbour index of the chunk lies below this (the end of its
+    /// candidates' index range; see [`Pairs::hi`]).
+    pub hi: u32,
     /// The pair's kernel gradient V_j ∇W_ij = V_j (x_i − x_j) (dW/dr)/r, 1/m,
     /// by component (struct of arrays). Stored whole, not as the scalar
     /// (dW/dr)/r, so the pressure passes stream it instead of gathering
@@ -261,6 +264,10 @@ pub enum Index<'a> {
 #[derive(Clone, Copy)]
 pub struct Pairs<'a> {
     pub idx: Index<'a>,
+    /// Every index of the list lies below this: where it is below the
+    /// length of an array of `Vec3`, a 16-byte read at any neighbour's
+    /// element stays inside the array (the AVX2 passes read rows so).
+    pub hi: u32,
     pub gx: &'a [f16],
     pub gy: &'a [f16],
     pub gz: &'a [f16],
@@ -337,6 +344,7 @@ impl Chunk {
         let e = self.gx.len();
         debug_assert!(e >= b + Self::PAD);
         Pairs {
+            hi: self.hi,
             idx: if self.narrow {
                 Index::Narrow {
                     rel: &self.nbr16[a..self.nbr16.len()],
@@ -363,6 +371,7 @@ impl Chunk {
         self.nbr16.clear();
         self.nbr16.resize(Self::PAD, 0);
         self.base = lo;
+        self.hi = hi;
         self.narrow = hi.saturating_sub(lo) <= Self::NARROW_SPAN;
         for g in self.g_mut() {
             g.clear();
@@ -1273,7 +1282,7 @@ mod tests {
             .collect();
         let close =
             |a: Vec3, b: Vec3, scale: f32| (a - b).abs().max_element() <= 1e-5 * scale.max(1e-30);
-        let mut checked = [0usize; 2];
+        let (mut checked, mut at_end) = ([0usize; 2], 0);
         for ch in &chunks {
             for i in (ch.begin..ch.end).step_by(23) {
                 let p = ch.of(i);
@@ -1326,13 +1335,16 @@ mod tests {
                     assert!(close(ap, pres, pscale), "{at}: pressure {ap} vs {pres}");
                     assert!(close(av, visc, vscale), "{at}: viscosity {av} vs {visc}");
                     checked[ch.narrow as usize] += 1;
+                    // Lists reaching the last particle take the gathers on AVX2.
+                    at_end += (p.hi as usize >= v.len()) as usize;
                 }
             }
         }
-        // Both index kinds, for each vector set (none on a CPU without one).
+        // Both index kinds, for each vector set (none on a CPU without one),
+        // and lists read by gathers as well as by rows.
         assert!(
-            isas.is_empty() || (checked[0] > 20 && checked[1] > 1000),
-            "{checked:?}"
+            isas.is_empty() || (checked[0] > 20 && checked[1] > 1000 && at_end > 10),
+            "{checked:?}, {at_end} at the end"
         );
     }
 

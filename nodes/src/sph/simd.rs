@@ -1745,6 +1745,121 @@ mod avx2 {
         }
     }
 
+    /// The list's indices `k..k + 8` (k < its length). Lanes past the list
+    /// hold an index that is valid all the same: in a narrow list the
+    /// entries after it (the next particle's list or the zero padding, i.e.
+    /// `base`: all in the chunk's candidate range, below `Pairs::hi`), in a
+    /// wide one its last entry. Scalar loads: the loads below need them as
+    /// integers, not as a vector.
+    ///
+    /// # Safety
+    /// A narrow list runs 8 entries past `k` (its padding, see `Pairs::padded`).
+    #[inline(always)]
+    unsafe fn indices(p: &Pairs<'_>, k: usize) -> [usize; 8] {
+        // SAFETY: as the caller promises; a wide list is not empty since k < len.
+        unsafe {
+            match p.idx {
+                Index::Narrow { rel, base, .. } => {
+                    debug_assert!(k + 8 <= rel.len());
+                    let r = rel.as_ptr().add(k);
+                    std::array::from_fn(|l| base as usize + *r.add(l) as usize)
+                }
+                Index::Wide(w) => {
+                    let last = w.len() - 1;
+                    std::array::from_fn(|l| *w.get_unchecked((k + l).min(last)) as usize)
+                }
+            }
+        }
+    }
+
+    /// `kk` at the eight indices `j`, by scalar loads (on Zen 3 faster than
+    /// a gather: 5.7 against 9.2 cycles per block, measured).
+    ///
+    /// # Safety
+    /// Every `j` lies inside `kk`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn scalars(kk: &[f32], j: &[usize; 8]) -> __m256 {
+        let p = kk.as_ptr();
+        // SAFETY: as the caller promises.
+        unsafe {
+            _mm256_setr_ps(
+                *p.add(j[0]),
+                *p.add(j[1]),
+                *p.add(j[2]),
+                *p.add(j[3]),
+                *p.add(j[4]),
+                *p.add(j[5]),
+                *p.add(j[6]),
+                *p.add(j[7]),
+            )
+        }
+    }
+
+    /// The `Vec3`s at the eight indices `j` as three vectors of components,
+    /// each read as one 16-byte row (its x, y, z and the next element's x)
+    /// and transposed: on Zen 3 8.5 against 21.5 cycles per block for the
+    /// gathers of [`gather3`] (measured).
+    ///
+    /// # Safety
+    /// Every `j + 1` lies inside `v` (so the row's fourth float does).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn rows3(v: &[Vec3], j: &[usize; 8]) -> (__m256, __m256, __m256) {
+        let p = v.as_ptr() as *const f32;
+        // SAFETY: 16 bytes from element j end inside element j + 1, in `v`.
+        unsafe {
+            let row = |l: usize| _mm_loadu_ps(p.add(3 * j[l]));
+            // Row l in 128-bit half 0, row l + 4 in half 1.
+            let r0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(0)), row(4));
+            let r1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(1)), row(5));
+            let r2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(2)), row(6));
+            let r3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(3)), row(7));
+            // x0 x1 y0 y1 | x4 x5 y4 y5, z0 z1 _ _ | z4 z5 _ _, and rows 2, 3 (6, 7) alike.
+            let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(r0, r1));
+            let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(r0, r1));
+            let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(r2, r3));
+            let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(r2, r3));
+            (
+                _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2)),
+                _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2)),
+                _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3)),
+            )
+        }
+    }
+
+    /// The velocities of neighbours `k..k + 8` (indices `js`) as components,
+    /// lanes outside `lanes` zero: read as rows if `ROWS`, else gathered.
+    ///
+    /// # Safety
+    /// As [`rows3`] for `js` if `ROWS` (`p.hi < v.len()` ensures it), else
+    /// as [`gather3`]; the list as [`load_index`] needs.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn neighbours3<const ROWS: bool>(
+        p: &Pairs<'_>,
+        v: &[Vec3],
+        k: usize,
+        lanes: __m256i,
+        js: &[usize; 8],
+    ) -> (__m256, __m256, __m256) {
+        // SAFETY: as the caller promises.
+        unsafe {
+            if ROWS {
+                let m = _mm256_castsi256_ps(lanes);
+                let (x, y, z) = rows3(v, js);
+                (
+                    _mm256_and_ps(x, m),
+                    _mm256_and_ps(y, m),
+                    _mm256_and_ps(z, m),
+                )
+            } else {
+                let j = load_index(p, k, lanes);
+                gather3(v, _mm256_add_epi32(j, _mm256_add_epi32(j, j)), lanes)
+            }
+        }
+    }
+
     /// AVX2 `density_rate` (see the AVX-512 one).
     ///
     /// # Safety
@@ -1753,6 +1868,37 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c,popcnt")]
     pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        // SAFETY: forwarded; rows only where they stay inside `v`.
+        unsafe {
+            if (p.hi as usize) < v.len() {
+                density_rate_from::<true>(p, v, vi)
+            } else {
+                density_rate_gathered(p, v, vi)
+            }
+        }
+    }
+
+    /// [`density_rate`] with gathers, out of line: only the lists of the few
+    /// chunks whose candidates reach the last particle take it, and the
+    /// common path inlines into the pass without it.
+    ///
+    /// # Safety
+    /// As [`density_rate`].
+    #[cold]
+    #[inline(never)]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn density_rate_gathered(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        // SAFETY: forwarded.
+        unsafe { density_rate_from::<false>(p, v, vi) }
+    }
+
+    /// [`density_rate`], neighbour velocities read as rows if `ROWS`.
+    ///
+    /// # Safety
+    /// As [`density_rate`]; `p.hi < v.len()` if `ROWS`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn density_rate_from<const ROWS: bool>(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
         let n = p.len();
         assert!(p.padded(), "pair arrays without their padding");
         let (vx, vy, vz) = (
@@ -1767,12 +1913,11 @@ mod avx2 {
             // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let j = load_index(&p, k, lanes);
+                let js = indices(&p, k);
                 let gx = load_half(p.gx, k, lanes);
                 let gy = load_half(p.gy, k, lanes);
                 let gz = load_half(p.gz, k, lanes);
-                let j3 = _mm256_add_epi32(j, _mm256_add_epi32(j, j));
-                let (ux, uy, uz) = gather3(v, j3, lanes);
+                let (ux, uy, uz) = neighbours3::<ROWS>(&p, v, k, lanes, &js);
                 let d = _mm256_add_ps(
                     _mm256_add_ps(
                         _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
@@ -1806,9 +1951,7 @@ mod avx2 {
             // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let j = load_index(&p, k, lanes);
-                let kj =
-                    _mm256_mask_i32gather_ps::<4>(z, kk.as_ptr(), j, _mm256_castsi256_ps(lanes));
+                let kj = _mm256_and_ps(scalars(kk, &indices(&p, k)), _mm256_castsi256_ps(lanes));
                 let s = _mm256_add_ps(vki, kj);
                 ax = _mm256_add_ps(ax, _mm256_mul_ps(load_half(p.gx, k, lanes), s));
                 ay = _mm256_add_ps(ay, _mm256_mul_ps(load_half(p.gy, k, lanes), s));
@@ -1834,6 +1977,49 @@ mod avx2 {
         vi: Vec3,
         ki: f32,
     ) -> (Vec3, Vec3, f32) {
+        // SAFETY: forwarded; rows only where they stay inside `v`.
+        unsafe {
+            if (p.hi as usize) < v.len() {
+                viscosity_sum_from::<true>(p, v, kk, vi, ki)
+            } else {
+                viscosity_sum_gathered(p, v, kk, vi, ki)
+            }
+        }
+    }
+
+    /// [`viscosity_sum`] with gathers, out of line: only the lists of the few
+    /// chunks whose candidates reach the last particle take it, and the
+    /// common path inlines into the pass without it.
+    ///
+    /// # Safety
+    /// As [`viscosity_sum`].
+    #[cold]
+    #[inline(never)]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn viscosity_sum_gathered(
+        p: Pairs<'_>,
+        v: &[Vec3],
+        kk: &[f32],
+        vi: Vec3,
+        ki: f32,
+    ) -> (Vec3, Vec3, f32) {
+        // SAFETY: forwarded.
+        unsafe { viscosity_sum_from::<false>(p, v, kk, vi, ki) }
+    }
+
+    /// [`viscosity_sum`], neighbour velocities read as rows if `ROWS`.
+    ///
+    /// # Safety
+    /// As [`viscosity_sum`]; `p.hi < v.len()` if `ROWS`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn viscosity_sum_from<const ROWS: bool>(
+        p: Pairs<'_>,
+        v: &[Vec3],
+        kk: &[f32],
+        vi: Vec3,
+        ki: f32,
+    ) -> (Vec3, Vec3, f32) {
         let n = p.len();
         assert!(p.padded(), "pair arrays without their padding");
         let warm = !kk.is_empty();
@@ -1853,9 +2039,8 @@ mod avx2 {
             // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let j = load_index(&p, k, lanes);
-                let j3 = _mm256_add_epi32(j, _mm256_add_epi32(j, j));
-                let (ux, uy, uz) = gather3(v, j3, lanes);
+                let js = indices(&p, k);
+                let (ux, uy, uz) = neighbours3::<ROWS>(&p, v, k, lanes, &js);
                 let gx = load_half(p.gx, k, lanes);
                 let gy = load_half(p.gy, k, lanes);
                 let gz = load_half(p.gz, k, lanes);
@@ -1873,12 +2058,7 @@ mod avx2 {
                 ay = _mm256_add_ps(ay, _mm256_mul_ps(gy, f));
                 az = _mm256_add_ps(az, _mm256_mul_ps(gz, f));
                 if warm {
-                    let kj = _mm256_mask_i32gather_ps::<4>(
-                        z,
-                        kk.as_ptr(),
-                        j,
-                        _mm256_castsi256_ps(lanes),
-                    );
+                    let kj = _mm256_and_ps(scalars(kk, &js), _mm256_castsi256_ps(lanes));
                     let s = _mm256_add_ps(vki, kj);
                     px = _mm256_add_ps(px, _mm256_mul_ps(gx, s));
                     py = _mm256_add_ps(py, _mm256_mul_ps(gy, s));

@@ -14,13 +14,48 @@
 //!
 //! The loops run over *blocks* of [`BLOCK`] targets (padded), the source loop
 //! outside and the target loop inside, so the compiler vectorizes across
-//! targets without reordering any sum (deterministic). `multiversion` picks
-//! AVX-512 or AVX2+FMA code at run time.
+//! targets without reordering any sum (deterministic). With AVX-512 [`p2p`]
+//! and [`m2p`] run the intrinsic loops of `super::simd`, with AVX2+FMA only
+//! [`m2p`] does (see [`Isa`]); otherwise these portable loops run, which
+//! `multiversion` compiles for AVX2+FMA too.
+
+use std::sync::OnceLock;
 
 use multiversion::multiversion;
 
-/// Targets per block (two AVX-512 vectors).
+/// Targets per block (two AVX-512 vectors, four AVX2 vectors).
 pub const BLOCK: usize = 32;
+
+/// The block loops [`p2p`] and [`m2p`] run on this CPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// `simd::p2p`, `simd::m2p` (16 lanes).
+    Avx512,
+    /// `simd::m2p_avx2` (8 lanes; e.g. AMD Zen 3) and [`p2p_portable`].
+    Avx2Fma,
+    /// [`p2p_portable`], [`m2p_portable`].
+    Portable,
+}
+
+/// The instruction set of the block loops, detected once per process (the
+/// loops are called hundreds of times per block).
+#[inline]
+pub fn isa() -> Isa {
+    static ISA: OnceLock<Isa> = OnceLock::new();
+    *ISA.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx512f") {
+                return Isa::Avx512;
+            }
+            if has!("avx2") && has!("fma") {
+                return Isa::Avx2Fma;
+            }
+        }
+        Isa::Portable
+    })
+}
 
 /// 1/(4π).
 pub const INV_4PI: f32 = 0.079_577_47;
@@ -126,15 +161,20 @@ pub fn dipole_field(x: glam::Vec3, p: glam::Vec3, m: glam::Vec3, h: f32) -> glam
 
 /// Adds to `acc` the field of sources `lo..hi` (near or far, smoothed within `h`).
 pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F (checked just above).
-        return unsafe { super::simd::p2p(t, acc, s, lo, hi, h) };
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX-512F (`isa` checked).
+        Isa::Avx512 => unsafe { super::simd::p2p(t, acc, s, lo, hi, h) },
+        // Not `simd::p2p_avx2`: on AMD Zen 3 it measured 15–18 % slower than
+        // this loop (1.13 vs 0.96 ns per pair): its 1/r refinement runs on
+        // the two FMA pipes, which the rest of the kernel already fills, while
+        // the sqrt and division here run on the separate divider.
+        _ => p2p_portable(t, acc, s, lo, hi, h),
     }
-    p2p_portable(t, acc, s, lo, hi, h)
 }
 
-/// The portable (auto-vectorized, AVX2 when present) loop of [`p2p`].
+/// The portable (auto-vectorized, AVX2 when present) loop of [`p2p`]: the
+/// reference of the intrinsic loops, and what runs without AVX-512.
 #[multiversion(targets("x86_64+avx2+fma"))]
 pub fn p2p_portable(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
     let h2 = h * h;
@@ -180,12 +220,15 @@ pub struct Multipole {
 /// H = ∇∇G·D − Q:∇∇∇G with G = 1/(4π r), i.e.
 /// [3(D·R)R − R²D]/R⁵ + [15(R·S·R)R − 3R²(2SR + tr(S)R)]/R⁷ (times 1/4π).
 pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F (checked just above).
-        return unsafe { super::simd::m2p(t, acc, cells) };
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX-512F (`isa` checked).
+        Isa::Avx512 => unsafe { super::simd::m2p(t, acc, cells) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        Isa::Avx2Fma => unsafe { super::simd::m2p_avx2(t, acc, cells) },
+        _ => m2p_portable(t, acc, cells),
     }
-    m2p_portable(t, acc, cells)
 }
 
 /// The portable loop of [`m2p`].

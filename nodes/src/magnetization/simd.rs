@@ -1,8 +1,15 @@
-//! AVX-512 versions of the block loops of [`super::kernel`], used when the
-//! CPU has AVX-512F (checked at run time). The portable loops need a square
-//! root and a division per pair; here 1/r comes from `rsqrt14` refined by one
-//! Newton step (relative error ~1e-8, below f32 rounding), about twice as
-//! fast. Same arithmetic order for every lane count, so results are still
+//! AVX-512 and AVX2+FMA versions of the block loops of [`super::kernel`],
+//! chosen once at run time by `kernel::isa`. The portable loops need a square
+//! root and a division per pair; here 1/r comes from a reciprocal square root
+//! estimate refined by Newton steps to below f32 rounding: `rsqrt14` and one
+//! step with AVX-512 (relative error ~1e-8 before rounding; about twice as
+//! fast as the portable loops on Intel), `rsqrt` (12 bits) and two steps with
+//! AVX2 (one step leaves 2e-7, three times f32 rounding; see the test
+//! `avx2_rsqrt_error_against_f64`). On AMD Zen 3 [`m2p_avx2`] is 10–14 %
+//! faster than the portable loop but [`p2p_avx2`] 15–18 % slower (its
+//! sqrt and division are cheap there), so only the former runs; the latter is
+//! kept, tested, for CPUs where that differs. Both widths do the same
+//! arithmetic in the same order in every lane, so results are still
 //! independent of the thread count.
 
 #![cfg(target_arch = "x86_64")]
@@ -164,5 +171,438 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
             _mm512_storeu_ps(acc.y.as_mut_ptr().add(16 * i), ay[i]);
             _mm512_storeu_ps(acc.z.as_mut_ptr().add(16 * i), az[i]);
         }
+    }
+}
+
+/// 8-lane groups per block for AVX2.
+const QUARTER: usize = BLOCK / 8;
+
+/// 1/√x to below f32 rounding (about 1e-7 relative; x normal and positive).
+///
+/// `rsqrt` is good to 1.5·2⁻¹²; one Newton step y (1.5 − 0.5 x y²) squares
+/// that to ~2e-7 (3 units in the last place), so a second step follows, in
+/// the form y + y (0.5 − 0.5 x y²) that adds the small correction last.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn rsqrt_nr_avx2(x: __m256) -> __m256 {
+    let hx = _mm256_mul_ps(_mm256_set1_ps(0.5), x);
+    let y = _mm256_rsqrt_ps(x);
+    let t = _mm256_fnmadd_ps(_mm256_mul_ps(hx, y), y, _mm256_set1_ps(1.5));
+    let y = _mm256_mul_ps(y, t);
+    let e = _mm256_fnmadd_ps(_mm256_mul_ps(hx, y), y, _mm256_set1_ps(0.5));
+    _mm256_fmadd_ps(y, e, y)
+}
+
+/// Loads 8 floats from 8-lane group `i` of a block array.
+macro_rules! ld8 {
+    ($a:expr, $i:expr) => {
+        // SAFETY: block arrays hold BLOCK = 8·QUARTER floats and i < QUARTER.
+        unsafe { _mm256_loadu_ps($a.as_ptr().add(8 * $i)) }
+    };
+}
+
+/// AVX2+FMA [`super::kernel::p2p`]: [`p2p`] on 8 lanes, the same operations
+/// in the same order per lane (only the 1/r refinement differs).
+///
+/// Not dispatched: slower than `kernel::p2p_portable` on AMD Zen 3 (see the
+/// module doc); the tests keep it correct.
+///
+/// Call only where AVX2 and FMA are available (the caller checks).
+#[cfg_attr(not(test), allow(dead_code))]
+#[target_feature(enable = "avx2,fma")]
+pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    let inv_h = 1.0 / h;
+    let inv_h5 = inv_h * inv_h * inv_h * inv_h * inv_h;
+    let h2 = _mm256_set1_ps(h * h);
+    let vinv_h = _mm256_set1_ps(inv_h);
+    let vinv_h5 = _mm256_set1_ps(inv_h5);
+    let tiny = _mm256_set1_ps(1e-30);
+    let third = _mm256_set1_ps(1.0 / 3.0);
+    let three = _mm256_set1_ps(3.0);
+    let (c0, c1, c2, c3) = (
+        _mm256_set1_ps(168.0),
+        _mm256_set1_ps(-420.0),
+        _mm256_set1_ps(360.0),
+        _mm256_set1_ps(-105.0),
+    );
+    let mut tx = [_mm256_setzero_ps(); QUARTER];
+    let mut ty = tx;
+    let mut tz = tx;
+    let mut ax = tx;
+    let mut ay = tx;
+    let mut az = tx;
+    for i in 0..QUARTER {
+        tx[i] = ld8!(t.x, i);
+        ty[i] = ld8!(t.y, i);
+        tz[i] = ld8!(t.z, i);
+        ax[i] = ld8!(acc.x, i);
+        ay[i] = ld8!(acc.y, i);
+        az[i] = ld8!(acc.z, i);
+    }
+    let (sx, sy, sz) = (&s.x[lo..hi], &s.y[lo..hi], &s.z[lo..hi]);
+    let (mx, my, mz) = (&s.mx[lo..hi], &s.my[lo..hi], &s.mz[lo..hi]);
+    for k in 0..sx.len() {
+        let px = _mm256_set1_ps(sx[k]);
+        let py = _mm256_set1_ps(sy[k]);
+        let pz = _mm256_set1_ps(sz[k]);
+        let qx = _mm256_set1_ps(mx[k]);
+        let qy = _mm256_set1_ps(my[k]);
+        let qz = _mm256_set1_ps(mz[k]);
+        for i in 0..QUARTER {
+            let dx = _mm256_sub_ps(tx[i], px);
+            let dy = _mm256_sub_ps(ty[i], py);
+            let dz = _mm256_sub_ps(tz[i], pz);
+            let r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dz, dz)));
+            let y = rsqrt_nr_avx2(_mm256_max_ps(r2, tiny));
+            let y2 = _mm256_mul_ps(y, y);
+            let far = _mm256_mul_ps(three, _mm256_mul_ps(_mm256_mul_ps(y2, y2), y));
+            let q = _mm256_mul_ps(_mm256_mul_ps(r2, y), vinv_h);
+            let poly = _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, c3, c2), c1), c0);
+            let near = _mm256_mul_ps(poly, vinv_h5);
+            // A blend, not arithmetic: `far` is infinite at r = 0.
+            let is_near = _mm256_cmp_ps::<_CMP_LT_OQ>(r2, h2);
+            let b = _mm256_blendv_ps(far, near, is_near);
+            let md = _mm256_fmadd_ps(qx, dx, _mm256_fmadd_ps(qy, dy, _mm256_mul_ps(qz, dz)));
+            let t3 = _mm256_mul_ps(r2, third);
+            ax[i] = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dx, _mm256_mul_ps(t3, qx)), ax[i]);
+            ay[i] = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dy, _mm256_mul_ps(t3, qy)), ay[i]);
+            az[i] = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dz, _mm256_mul_ps(t3, qz)), az[i]);
+        }
+    }
+    for i in 0..QUARTER {
+        // SAFETY: as for the loads.
+        unsafe {
+            _mm256_storeu_ps(acc.x.as_mut_ptr().add(8 * i), ax[i]);
+            _mm256_storeu_ps(acc.y.as_mut_ptr().add(8 * i), ay[i]);
+            _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), az[i]);
+        }
+    }
+}
+
+/// AVX2+FMA [`super::kernel::m2p`]: [`m2p`] on 8 lanes, the same operations
+/// in the same order per lane (only the 1/r refinement differs).
+///
+/// Call only where AVX2 and FMA are available (the caller checks).
+#[target_feature(enable = "avx2,fma")]
+pub fn m2p_avx2(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
+    let mut tx = [_mm256_setzero_ps(); QUARTER];
+    let mut ty = tx;
+    let mut tz = tx;
+    let mut ax = tx;
+    let mut ay = tx;
+    let mut az = tx;
+    for i in 0..QUARTER {
+        tx[i] = ld8!(t.x, i);
+        ty[i] = ld8!(t.y, i);
+        tz[i] = ld8!(t.z, i);
+        ax[i] = ld8!(acc.x, i);
+        ay[i] = ld8!(acc.y, i);
+        az[i] = ld8!(acc.z, i);
+    }
+    let s = _mm256_set1_ps;
+    for c in cells {
+        let (cx, cy, cz) = (s(c.c[0]), s(c.c[1]), s(c.c[2]));
+        let (dx, dy, dz) = (s(c.d[0]), s(c.d[1]), s(c.d[2]));
+        let (sxx, syy, szz) = (s(c.s[0]), s(c.s[1]), s(c.s[2]));
+        let (sxy, sxz, syz) = (s(c.s[3]), s(c.s[4]), s(c.s[5]));
+        let tr3 = s(3.0 * (c.s[0] + c.s[1] + c.s[2]));
+        for i in 0..QUARTER {
+            let rx = _mm256_sub_ps(tx[i], cx);
+            let ry = _mm256_sub_ps(ty[i], cy);
+            let rz = _mm256_sub_ps(tz[i], cz);
+            let r2 = _mm256_fmadd_ps(rx, rx, _mm256_fmadd_ps(ry, ry, _mm256_mul_ps(rz, rz)));
+            let y = rsqrt_nr_avx2(r2);
+            let inv_r2 = _mm256_mul_ps(y, y);
+            let inv_r5 = _mm256_mul_ps(_mm256_mul_ps(inv_r2, inv_r2), y);
+            let dr = _mm256_fmadd_ps(dx, rx, _mm256_fmadd_ps(dy, ry, _mm256_mul_ps(dz, rz)));
+            let srx = _mm256_fmadd_ps(sxx, rx, _mm256_fmadd_ps(sxy, ry, _mm256_mul_ps(sxz, rz)));
+            let sry = _mm256_fmadd_ps(sxy, rx, _mm256_fmadd_ps(syy, ry, _mm256_mul_ps(syz, rz)));
+            let srz = _mm256_fmadd_ps(sxz, rx, _mm256_fmadd_ps(syz, ry, _mm256_mul_ps(szz, rz)));
+            let rsr = _mm256_fmadd_ps(rx, srx, _mm256_fmadd_ps(ry, sry, _mm256_mul_ps(rz, srz)));
+            // a = 15 RSR/R² − 3 tr S + 3 D·R
+            let a = _mm256_fmadd_ps(
+                _mm256_mul_ps(s(15.0), rsr),
+                inv_r2,
+                _mm256_fmsub_ps(s(3.0), dr, tr3),
+            );
+            let six = s(6.0);
+            let fx = _mm256_fmsub_ps(a, rx, _mm256_fmadd_ps(six, srx, _mm256_mul_ps(r2, dx)));
+            let fy = _mm256_fmsub_ps(a, ry, _mm256_fmadd_ps(six, sry, _mm256_mul_ps(r2, dy)));
+            let fz = _mm256_fmsub_ps(a, rz, _mm256_fmadd_ps(six, srz, _mm256_mul_ps(r2, dz)));
+            ax[i] = _mm256_fmadd_ps(inv_r5, fx, ax[i]);
+            ay[i] = _mm256_fmadd_ps(inv_r5, fy, ay[i]);
+            az[i] = _mm256_fmadd_ps(inv_r5, fz, az[i]);
+        }
+    }
+    for i in 0..QUARTER {
+        // SAFETY: as for the loads.
+        unsafe {
+            _mm256_storeu_ps(acc.x.as_mut_ptr().add(8 * i), ax[i]);
+            _mm256_storeu_ps(acc.y.as_mut_ptr().add(8 * i), ay[i]);
+            _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), az[i]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::magnetization::kernel::{m2p_portable, p2p_portable};
+
+    fn has_avx2_fma() -> bool {
+        let ok = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+        if !ok {
+            eprintln!("skipped: this CPU has no AVX2+FMA");
+        }
+        ok
+    }
+
+    /// Deterministic pseudo-random numbers in [0, 1) (SplitMix64).
+    fn rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s.wrapping_add(0x9E3779B97F4A7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// Largest relative error of `f` against 1/√x in f64 over every f32 in
+    /// [1, 4) (the estimate depends on the mantissa and the exponent's
+    /// parity only) and over powers of ten from 1e-30 to 1e30.
+    fn max_rsqrt_error(f: impl Fn(__m256) -> __m256) -> f64 {
+        let mut xs: Vec<f32> = (1.0f32.to_bits()..4.0f32.to_bits())
+            .map(f32::from_bits)
+            .collect();
+        xs.extend((-30..=30).map(|e| 10f32.powi(e)));
+        xs.extend((-30..=30).map(|e| 3.7 * 10f32.powi(e)));
+        while xs.len() % 8 != 0 {
+            xs.push(2.0);
+        }
+        let mut worst = 0.0f64;
+        for c in xs.chunks_exact(8) {
+            let mut y = [0.0f32; 8];
+            // SAFETY: `c` and `y` hold 8 floats each.
+            unsafe { _mm256_storeu_ps(y.as_mut_ptr(), f(_mm256_loadu_ps(c.as_ptr()))) };
+            for (x, y) in c.iter().zip(y) {
+                let want = 1.0 / (*x as f64).sqrt();
+                worst = worst.max((y as f64 / want - 1.0).abs());
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn avx2_rsqrt_error_against_f64() {
+        if !has_avx2_fma() {
+            return;
+        }
+        // SAFETY (both closures): the CPU has AVX2 and FMA (checked above).
+        let raw = max_rsqrt_error(|x| unsafe { one_step(x, 0) });
+        let one = max_rsqrt_error(|x| unsafe { one_step(x, 1) });
+        let two = max_rsqrt_error(|x| unsafe { rsqrt_nr_avx2(x) });
+        eprintln!(
+            "rsqrt relative error: estimate {raw:.2e}, one Newton step {one:.2e}, two {two:.2e}"
+        );
+        assert!(raw < 1.5 / 4096.0, "{raw}");
+        // f32 rounding is 6e-8 (half a unit in the last place); within one unit.
+        assert!(two < 1.2e-7, "{two}");
+
+        /// The estimate with `steps` (0 or 1) Newton steps of the AVX-512 form.
+        #[target_feature(enable = "avx2,fma")]
+        fn one_step(x: __m256, steps: usize) -> __m256 {
+            let y = _mm256_rsqrt_ps(x);
+            if steps == 0 {
+                return y;
+            }
+            let hx = _mm256_mul_ps(_mm256_set1_ps(0.5), x);
+            let t = _mm256_fnmadd_ps(_mm256_mul_ps(hx, y), y, _mm256_set1_ps(1.5));
+            _mm256_mul_ps(y, t)
+        }
+    }
+
+    /// Field ·4π of `s` at (x, y, z) in f64, with the kernel of
+    /// [`super::super::kernel`], and the sum of the terms' magnitudes (the
+    /// scale of f32 rounding, since near terms cancel).
+    fn p2p_f64(s: &Sources, x: [f64; 3], h: f64) -> ([f64; 3], f64) {
+        let mut f = [0.0; 3];
+        let mut scale = 0.0;
+        for k in 0..s.x.len() {
+            let d = [
+                x[0] - s.x[k] as f64,
+                x[1] - s.y[k] as f64,
+                x[2] - s.z[k] as f64,
+            ];
+            let m = [s.mx[k] as f64, s.my[k] as f64, s.mz[k] as f64];
+            let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            let r = r2.sqrt();
+            let b = if r < h {
+                let q = r / h;
+                (168.0 + q * (-420.0 + q * (360.0 - 105.0 * q))) / h.powi(5)
+            } else {
+                3.0 / (r2 * r2 * r)
+            };
+            let md = m[0] * d[0] + m[1] * d[1] + m[2] * d[2];
+            let mut t = 0.0;
+            for a in 0..3 {
+                let v = b * (md * d[a] - r2 / 3.0 * m[a]);
+                f[a] += v;
+                t += v * v;
+            }
+            scale += t.sqrt();
+        }
+        (f, scale)
+    }
+
+    #[test]
+    fn avx2_p2p_matches_f64_and_portable_near_and_far() {
+        if !has_avx2_fma() {
+            return;
+        }
+        let mut r = rng(7);
+        let h = 1.5e-3;
+        // Sources in an 8 mm cube (a few with the target positions, r = 0),
+        // targets in its central 4 mm: pairs from 0 to ~5 h apart, about 3 %
+        // of them inside h; plus far sources 5–10 cm away.
+        let mut s = Sources::default();
+        let mut rnd = |a: f64| (r() - 0.5) * a;
+        let tx: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let ty: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let tz: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        for k in 0..300 {
+            let p = if k % 50 == 0 {
+                let j = k / 50;
+                glam::Vec3::new(tx[j], ty[j], tz[j])
+            } else if k % 10 == 0 {
+                let d = glam::DVec3::new(rnd(1.0), rnd(1.0), rnd(1.0)).normalize();
+                (d * (0.05 + 0.1 * rnd(1.0).abs())).as_vec3()
+            } else {
+                glam::DVec3::new(rnd(8e-3), rnd(8e-3), rnd(8e-3)).as_vec3()
+            };
+            let m = glam::DVec3::new(rnd(2e-9), rnd(2e-9), 1e-9 + rnd(2e-9)).as_vec3();
+            s.push(p, m);
+        }
+        let t = TargetBlock::load(&tx, &ty, &tz);
+        let mut got = Acc::default();
+        // Two calls over halves of the sources, as the tree makes them.
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        unsafe {
+            p2p_avx2(&t, &mut got, &s, 0, 137, h as f32);
+            p2p_avx2(&t, &mut got, &s, 137, 300, h as f32);
+        }
+        let mut portable = Acc::default();
+        p2p_portable(&t, &mut portable, &s, 0, 137, h as f32);
+        p2p_portable(&t, &mut portable, &s, 137, 300, h as f32);
+        let (mut near, mut worst) = (0, 0.0f64);
+        for j in 0..BLOCK {
+            let x = [tx[j] as f64, ty[j] as f64, tz[j] as f64];
+            near += (0..300)
+                .filter(|&k| {
+                    let d = glam::Vec3::new(tx[j] - s.x[k], ty[j] - s.y[k], tz[j] - s.z[k]);
+                    d.length() < h as f32
+                })
+                .count();
+            let (want, scale) = p2p_f64(&s, x, h);
+            let g = [got.x[j], got.y[j], got.z[j]];
+            let p = [portable.x[j], portable.y[j], portable.z[j]];
+            for a in 0..3 {
+                assert!(g[a].is_finite(), "lane {j}");
+                let e = (g[a] as f64 - want[a]).abs() / scale;
+                worst = worst.max(e);
+                // f32 rounding of ~300 terms of ~30 operations each.
+                assert!(e < 2e-6, "lane {j} axis {a}: {} vs f64 {}", g[a], want[a]);
+                let ep = (g[a] - p[a]).abs() as f64 / scale;
+                assert!(
+                    ep < 2e-6,
+                    "lane {j} axis {a}: {} vs portable {}",
+                    g[a],
+                    p[a]
+                );
+            }
+        }
+        eprintln!(
+            "p2p: {near} near pairs of {}, error / Σ|term| {worst:.1e}",
+            300 * BLOCK
+        );
+        assert!(near > 100, "{near} pairs inside h");
+    }
+
+    #[test]
+    fn avx2_m2p_matches_f64_and_portable() {
+        if !has_avx2_fma() {
+            return;
+        }
+        let mut r = rng(11);
+        let mut rnd = |a: f64| (r() - 0.5) * a;
+        let tx: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let ty: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let tz: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        // Cells 1–5 cm away with dipoles ~1e-6 A·m² and first moments of
+        // cells ~4 mm across.
+        let cells: Vec<Multipole> = (0..200)
+            .map(|_| {
+                let d = glam::DVec3::new(rnd(1.0), rnd(1.0), rnd(1.0)).normalize();
+                let c = d * (0.01 + 0.04 * rnd(1.0).abs());
+                let mut m = Multipole {
+                    c: c.as_vec3().to_array(),
+                    ..Default::default()
+                };
+                m.d = [
+                    rnd(2e-6) as f32,
+                    rnd(2e-6) as f32,
+                    (1e-6 + rnd(2e-6)) as f32,
+                ];
+                m.s = [(); 6].map(|_| rnd(4e-9) as f32);
+                m
+            })
+            .collect();
+        let t = TargetBlock::load(&tx, &ty, &tz);
+        let mut got = Acc::default();
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        unsafe { m2p_avx2(&t, &mut got, &cells) };
+        let mut portable = Acc::default();
+        m2p_portable(&t, &mut portable, &cells);
+        let mut worst = 0.0f64;
+        for j in 0..BLOCK {
+            let x = glam::DVec3::new(tx[j] as f64, ty[j] as f64, tz[j] as f64);
+            let (mut want, mut scale) = (glam::DVec3::ZERO, 0.0);
+            for c in &cells {
+                let r = x - glam::Vec3::from(c.c).as_dvec3();
+                let d = glam::Vec3::from(c.d).as_dvec3();
+                let [sxx, syy, szz, sxy, sxz, syz] = c.s.map(|v| v as f64);
+                let sr = glam::DVec3::new(
+                    sxx * r.x + sxy * r.y + sxz * r.z,
+                    sxy * r.x + syy * r.y + syz * r.z,
+                    sxz * r.x + syz * r.y + szz * r.z,
+                );
+                let (r2, tr) = (r.length_squared(), sxx + syy + szz);
+                let inv_r5 = r2.powf(-2.5);
+                // [3(D·R)R − R²D]/R⁵ + [15(R·S·R)R/R² − 6SR − 3 tr(S) R]/R⁵
+                let a = 15.0 * r.dot(sr) / r2 - 3.0 * tr + 3.0 * d.dot(r);
+                want += inv_r5 * (a * r - 6.0 * sr - r2 * d);
+                scale += inv_r5
+                    * ((15.0 * r.dot(sr).abs() / r2 + 3.0 * tr.abs() + 3.0 * d.dot(r).abs())
+                        * r.length()
+                        + 6.0 * sr.length()
+                        + r2 * d.length());
+            }
+            let g = [got.x[j], got.y[j], got.z[j]];
+            let p = [portable.x[j], portable.y[j], portable.z[j]];
+            for a in 0..3 {
+                let e = (g[a] as f64 - want[a]).abs() / scale;
+                worst = worst.max(e);
+                assert!(e < 5e-7, "lane {j} axis {a}: {} vs f64 {}", g[a], want[a]);
+                let ep = (g[a] - p[a]).abs() as f64 / scale;
+                assert!(
+                    ep < 5e-7,
+                    "lane {j} axis {a}: {} vs portable {}",
+                    g[a],
+                    p[a]
+                );
+            }
+        }
+        eprintln!("m2p: error / Σ|term| {worst:.1e}");
     }
 }

@@ -14,9 +14,9 @@
 //!
 //! The loops run over *blocks* of [`BLOCK`] targets (padded), the source loop
 //! outside and the target loop inside, so the compiler vectorizes across
-//! targets without reordering any sum (deterministic). With AVX-512 [`p2p`]
-//! and [`m2p`] run the intrinsic loops of `super::simd`, with AVX2+FMA only
-//! [`m2p`] does (see [`Isa`]); otherwise these portable loops run, which
+//! targets without reordering any sum (deterministic). With AVX-512 or
+//! AVX2+FMA [`p2p`], [`p2p_far`] and [`m2p`] run the intrinsic loops of
+//! `super::simd` (see [`Isa`]); otherwise these portable loops run, which
 //! `multiversion` compiles for AVX2+FMA too.
 
 use std::sync::OnceLock;
@@ -31,7 +31,8 @@ pub const BLOCK: usize = 32;
 pub enum Isa {
     /// `simd::p2p`, `simd::m2p` (16 lanes).
     Avx512,
-    /// `simd::m2p_avx2` (8 lanes; e.g. AMD Zen 3) and [`p2p_portable`].
+    /// `simd::p2p_avx2`, `simd::p2p_far_avx2`, `simd::m2p_avx2` (8 lanes;
+    /// e.g. AMD Zen 3).
     Avx2Fma,
     /// [`p2p_portable`], [`m2p_portable`].
     Portable,
@@ -165,16 +166,28 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512F (`isa` checked).
         Isa::Avx512 => unsafe { super::simd::p2p(t, acc, s, lo, hi, h) },
-        // Not `simd::p2p_avx2`: on AMD Zen 3 it measured 15–18 % slower than
-        // this loop (1.13 vs 0.96 ns per pair): its 1/r refinement runs on
-        // the two FMA pipes, which the rest of the kernel already fills, while
-        // the sqrt and division here run on the separate divider.
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        Isa::Avx2Fma => unsafe { super::simd::p2p_avx2(t, acc, s, lo, hi, h) },
         _ => p2p_portable(t, acc, s, lo, hi, h),
     }
 }
 
+/// [`p2p`] for sources `lo..hi` that are all at least `h` (m) from every
+/// target: the same field, without the smoothed branch where that saves work
+/// (AVX2; elsewhere it is [`p2p`]). Far pairs get the same arithmetic from
+/// either, so which one the tree calls changes no result.
+pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        Isa::Avx2Fma => unsafe { super::simd::p2p_far_avx2(t, acc, s, lo, hi, h) },
+        _ => p2p(t, acc, s, lo, hi, h),
+    }
+}
+
 /// The portable (auto-vectorized, AVX2 when present) loop of [`p2p`]: the
-/// reference of the intrinsic loops, and what runs without AVX-512.
+/// reference of the intrinsic loops, and what runs without AVX-512 or AVX2+FMA.
 #[multiversion(targets("x86_64+avx2+fma"))]
 pub fn p2p_portable(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
     let h2 = h * h;

@@ -1,16 +1,16 @@
 //! AVX-512 and AVX2+FMA versions of the block loops of [`super::kernel`],
 //! chosen once at run time by `kernel::isa`. The portable loops need a square
 //! root and a division per pair; here 1/r comes from a reciprocal square root
-//! estimate refined by Newton steps to below f32 rounding: `rsqrt14` and one
-//! step with AVX-512 (relative error ~1e-8 before rounding; about twice as
-//! fast as the portable loops on Intel), `rsqrt` (12 bits) and two steps with
-//! AVX2 (one step leaves 2e-7, three times f32 rounding; see the test
-//! `avx2_rsqrt_error_against_f64`). On AMD Zen 3 [`m2p_avx2`] is 10–14 %
-//! faster than the portable loop but [`p2p_avx2`] 15–18 % slower (its
-//! sqrt and division are cheap there), so only the former runs; the latter is
-//! kept, tested, for CPUs where that differs. Both widths do the same
-//! arithmetic in the same order in every lane, so results are still
-//! independent of the thread count.
+//! estimate and one Newton step: `rsqrt14` with AVX-512 (relative error ~1e-8
+//! before rounding; about twice as fast as the portable loops on Intel),
+//! `rsqrt` (12 bits) with AVX2, which leaves 2e-7 (see the test
+//! `avx2_rsqrt_error_against_f64`), 1e-6 in 1/r⁵: far below the tree's
+//! ~4e-4, and cheaper than a second step on AMD Zen 3, where these loops are
+//! bound by the two FMA pipes. The AVX2 loops take one 8-lane group of
+//! targets at a time over all sources (so that nothing spills) and fold
+//! constant factors into per-source or per-cell values. Every lane does the
+//! same arithmetic in the same order, so results are still independent of the
+//! thread count.
 
 #![cfg(target_arch = "x86_64")]
 
@@ -177,22 +177,6 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
 /// 8-lane groups per block for AVX2.
 const QUARTER: usize = BLOCK / 8;
 
-/// 1/√x to below f32 rounding (about 1e-7 relative; x normal and positive).
-///
-/// `rsqrt` is good to 1.5·2⁻¹²; one Newton step y (1.5 − 0.5 x y²) squares
-/// that to ~2e-7 (3 units in the last place), so a second step follows, in
-/// the form y + y (0.5 − 0.5 x y²) that adds the small correction last.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-fn rsqrt_nr_avx2(x: __m256) -> __m256 {
-    let hx = _mm256_mul_ps(_mm256_set1_ps(0.5), x);
-    let y = _mm256_rsqrt_ps(x);
-    let t = _mm256_fnmadd_ps(_mm256_mul_ps(hx, y), y, _mm256_set1_ps(1.5));
-    let y = _mm256_mul_ps(y, t);
-    let e = _mm256_fnmadd_ps(_mm256_mul_ps(hx, y), y, _mm256_set1_ps(0.5));
-    _mm256_fmadd_ps(y, e, y)
-}
-
 /// Loads 8 floats from 8-lane group `i` of a block array.
 macro_rules! ld8 {
     ($a:expr, $i:expr) => {
@@ -201,82 +185,121 @@ macro_rules! ld8 {
     };
 }
 
-/// AVX2+FMA [`super::kernel::p2p`]: [`p2p`] on 8 lanes, the same operations
-/// in the same order per lane (only the 1/r refinement differs).
+/// u (3 − x u²) with u = `_mm256_rsqrt_ps(x)`: *twice* 1/√x, to ~2e-7
+/// relative (one Newton step on the 1.5·2⁻¹² estimate; the error is
+/// 1.5 ε² and always makes the result small, see the test
+/// `avx2_rsqrt_error_against_f64`). The factor 2 is left in because it costs
+/// nothing: the callers fold the powers of two it brings into per-source or
+/// per-cell constants (exactly, being powers of two), which saves the
+/// multiply by 0.5 of the textbook step y (1.5 − 0.5 x y²).
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+fn twice_rsqrt_avx2(x: __m256) -> __m256 {
+    let u = _mm256_rsqrt_ps(x);
+    let t = _mm256_fnmadd_ps(x, _mm256_mul_ps(u, u), _mm256_set1_ps(3.0));
+    _mm256_mul_ps(u, t)
+}
+
+/// AVX2+FMA [`super::kernel::p2p`] (`NEAR`) and [`super::kernel::p2p_far`]
+/// (not `NEAR`: the caller guarantees every pair is at least `h` apart, so
+/// neither the smoothed polynomial nor the select is computed).
 ///
-/// Not dispatched: slower than `kernel::p2p_portable` on AMD Zen 3 (see the
-/// module doc); the tests keep it correct.
+/// Written for the FMA pipes, which bound it on AMD Zen 3 (the portable
+/// loop's square root and division are slower there than this 1/r): with
+/// z = 2/r from [`twice_rsqrt_avx2`], each call sums
+/// (32 B/3)((m·d) d − (r²/3) m) and adds 3/32 of that to `acc`, where
+/// 32 B/3 = z⁵ outside h and (32/3)(168 − 420q + 360q² − 105q³)/h⁵,
+/// q = r² z/(2h), inside: 23 multiplies and FMAs per 8 pairs beyond h
+/// (`NEAR` adds 5 and a compare and blend).
 ///
 /// Call only where AVX2 and FMA are available (the caller checks).
-#[cfg_attr(not(test), allow(dead_code))]
 #[target_feature(enable = "avx2,fma")]
-pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    let inv_h = 1.0 / h;
-    let inv_h5 = inv_h * inv_h * inv_h * inv_h * inv_h;
-    let h2 = _mm256_set1_ps(h * h);
-    let vinv_h = _mm256_set1_ps(inv_h);
-    let vinv_h5 = _mm256_set1_ps(inv_h5);
-    let tiny = _mm256_set1_ps(1e-30);
-    let third = _mm256_set1_ps(1.0 / 3.0);
-    let three = _mm256_set1_ps(3.0);
+fn p2p_avx2_impl<const NEAR: bool>(
+    t: &TargetBlock,
+    acc: &mut Acc,
+    s: &Sources,
+    lo: usize,
+    hi: usize,
+    h: f32,
+) {
+    let set = _mm256_set1_ps;
+    // Polynomial coefficients of 32 B/3 in q, with the 1/h⁵ folded in (f64, then rounded).
+    let hd = h as f64;
+    let k = 32.0 / 3.0 / hd.powi(5);
     let (c0, c1, c2, c3) = (
-        _mm256_set1_ps(168.0),
-        _mm256_set1_ps(-420.0),
-        _mm256_set1_ps(360.0),
-        _mm256_set1_ps(-105.0),
+        set((168.0 * k) as f32),
+        set((-420.0 * k) as f32),
+        set((360.0 * k) as f32),
+        set((-105.0 * k) as f32),
     );
-    let mut tx = [_mm256_setzero_ps(); QUARTER];
-    let mut ty = tx;
-    let mut tz = tx;
-    let mut ax = tx;
-    let mut ay = tx;
-    let mut az = tx;
-    for i in 0..QUARTER {
-        tx[i] = ld8!(t.x, i);
-        ty[i] = ld8!(t.y, i);
-        tz[i] = ld8!(t.z, i);
-        ax[i] = ld8!(acc.x, i);
-        ay[i] = ld8!(acc.y, i);
-        az[i] = ld8!(acc.z, i);
-    }
+    let half_inv_h = set((0.5 / hd) as f32);
+    let h2 = set(h * h);
+    // Keeps rsqrt finite at r = 0 (the target itself): below f32 rounding of any other r².
+    let tiny = set(1e-30);
+    let third = set(1.0 / 3.0);
     let (sx, sy, sz) = (&s.x[lo..hi], &s.y[lo..hi], &s.z[lo..hi]);
     let (mx, my, mz) = (&s.mx[lo..hi], &s.my[lo..hi], &s.mz[lo..hi]);
-    for k in 0..sx.len() {
-        let px = _mm256_set1_ps(sx[k]);
-        let py = _mm256_set1_ps(sy[k]);
-        let pz = _mm256_set1_ps(sz[k]);
-        let qx = _mm256_set1_ps(mx[k]);
-        let qy = _mm256_set1_ps(my[k]);
-        let qz = _mm256_set1_ps(mz[k]);
-        for i in 0..QUARTER {
-            let dx = _mm256_sub_ps(tx[i], px);
-            let dy = _mm256_sub_ps(ty[i], py);
-            let dz = _mm256_sub_ps(tz[i], pz);
+    // One 8-lane group at a time over all sources: its targets, sums and the
+    // pair's temporaries fit the 16 registers (all four groups at once spill
+    // the sums to the stack every source). Each lane's sum runs over the
+    // sources in order either way.
+    for i in 0..QUARTER {
+        let (tx, ty, tz) = (ld8!(t.x, i), ld8!(t.y, i), ld8!(t.z, i));
+        // Σ (32 B/3) w, w = (m·d) d − (r²/3) m; 4πH = (3/32) of it.
+        let mut ax = _mm256_setzero_ps();
+        let mut ay = ax;
+        let mut az = ax;
+        for k in 0..sx.len() {
+            let dx = _mm256_sub_ps(tx, set(sx[k]));
+            let dy = _mm256_sub_ps(ty, set(sy[k]));
+            let dz = _mm256_sub_ps(tz, set(sz[k]));
             let r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dz, dz)));
-            let y = rsqrt_nr_avx2(_mm256_max_ps(r2, tiny));
-            let y2 = _mm256_mul_ps(y, y);
-            let far = _mm256_mul_ps(three, _mm256_mul_ps(_mm256_mul_ps(y2, y2), y));
-            let q = _mm256_mul_ps(_mm256_mul_ps(r2, y), vinv_h);
-            let poly = _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, c3, c2), c1), c0);
-            let near = _mm256_mul_ps(poly, vinv_h5);
-            // A blend, not arithmetic: `far` is infinite at r = 0.
-            let is_near = _mm256_cmp_ps::<_CMP_LT_OQ>(r2, h2);
-            let b = _mm256_blendv_ps(far, near, is_near);
+            let z = if NEAR {
+                twice_rsqrt_avx2(_mm256_add_ps(r2, tiny))
+            } else {
+                twice_rsqrt_avx2(r2)
+            };
+            let z2 = _mm256_mul_ps(z, z);
+            let mut b = _mm256_mul_ps(_mm256_mul_ps(z2, z2), z);
+            if NEAR {
+                let q = _mm256_mul_ps(_mm256_mul_ps(r2, z), half_inv_h);
+                let near =
+                    _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, c3, c2), c1), c0);
+                // A blend, not arithmetic: the far factor is infinite at r = 0.
+                b = _mm256_blendv_ps(b, near, _mm256_cmp_ps::<_CMP_LT_OQ>(r2, h2));
+            }
+            let (qx, qy, qz) = (set(mx[k]), set(my[k]), set(mz[k]));
             let md = _mm256_fmadd_ps(qx, dx, _mm256_fmadd_ps(qy, dy, _mm256_mul_ps(qz, dz)));
             let t3 = _mm256_mul_ps(r2, third);
-            ax[i] = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dx, _mm256_mul_ps(t3, qx)), ax[i]);
-            ay[i] = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dy, _mm256_mul_ps(t3, qy)), ay[i]);
-            az[i] = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dz, _mm256_mul_ps(t3, qz)), az[i]);
+            ax = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dx, _mm256_mul_ps(t3, qx)), ax);
+            ay = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dy, _mm256_mul_ps(t3, qy)), ay);
+            az = _mm256_fmadd_ps(b, _mm256_fmsub_ps(md, dz, _mm256_mul_ps(t3, qz)), az);
         }
-    }
-    for i in 0..QUARTER {
+        let f = set(3.0 / 32.0);
+        let (ox, oy, oz) = (ld8!(acc.x, i), ld8!(acc.y, i), ld8!(acc.z, i));
         // SAFETY: as for the loads.
         unsafe {
-            _mm256_storeu_ps(acc.x.as_mut_ptr().add(8 * i), ax[i]);
-            _mm256_storeu_ps(acc.y.as_mut_ptr().add(8 * i), ay[i]);
-            _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), az[i]);
+            _mm256_storeu_ps(acc.x.as_mut_ptr().add(8 * i), _mm256_fmadd_ps(f, ax, ox));
+            _mm256_storeu_ps(acc.y.as_mut_ptr().add(8 * i), _mm256_fmadd_ps(f, ay, oy));
+            _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), _mm256_fmadd_ps(f, az, oz));
         }
     }
+}
+
+/// AVX2+FMA [`super::kernel::p2p`] (see [`p2p_avx2_impl`]).
+///
+/// Call only where AVX2 and FMA are available (the caller checks).
+#[target_feature(enable = "avx2,fma")]
+pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_avx2_impl::<true>(t, acc, s, lo, hi, h)
+}
+
+/// AVX2+FMA [`super::kernel::p2p_far`]: every pair at least `h` apart.
+///
+/// Call only where AVX2 and FMA are available (the caller checks).
+#[target_feature(enable = "avx2,fma")]
+pub fn p2p_far_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_avx2_impl::<false>(t, acc, s, lo, hi, h)
 }
 
 /// AVX2+FMA [`super::kernel::m2p`]: [`m2p`] on 8 lanes, the same operations
@@ -285,61 +308,87 @@ pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usiz
 /// Call only where AVX2 and FMA are available (the caller checks).
 #[target_feature(enable = "avx2,fma")]
 pub fn m2p_avx2(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
-    let mut tx = [_mm256_setzero_ps(); QUARTER];
-    let mut ty = tx;
-    let mut tz = tx;
-    let mut ax = tx;
-    let mut ay = tx;
-    let mut az = tx;
-    for i in 0..QUARTER {
-        tx[i] = ld8!(t.x, i);
-        ty[i] = ld8!(t.y, i);
-        tz[i] = ld8!(t.z, i);
-        ax[i] = ld8!(acc.x, i);
-        ay[i] = ld8!(acc.y, i);
-        az[i] = ld8!(acc.z, i);
-    }
+    /// Cells prepared per chunk (on the stack, 4.4 KB).
+    const CHUNK: usize = 64;
     let s = _mm256_set1_ps;
-    for c in cells {
-        let (cx, cy, cz) = (s(c.c[0]), s(c.c[1]), s(c.c[2]));
-        let (dx, dy, dz) = (s(c.d[0]), s(c.d[1]), s(c.d[2]));
-        let (sxx, syy, szz) = (s(c.s[0]), s(c.s[1]), s(c.s[2]));
-        let (sxy, sxz, syz) = (s(c.s[3]), s(c.s[4]), s(c.s[5]));
-        let tr3 = s(3.0 * (c.s[0] + c.s[1] + c.s[2]));
-        for i in 0..QUARTER {
-            let rx = _mm256_sub_ps(tx[i], cx);
-            let ry = _mm256_sub_ps(ty[i], cy);
-            let rz = _mm256_sub_ps(tz[i], cz);
-            let r2 = _mm256_fmadd_ps(rx, rx, _mm256_fmadd_ps(ry, ry, _mm256_mul_ps(rz, rz)));
-            let y = rsqrt_nr_avx2(r2);
-            let inv_r2 = _mm256_mul_ps(y, y);
-            let inv_r5 = _mm256_mul_ps(_mm256_mul_ps(inv_r2, inv_r2), y);
-            let dr = _mm256_fmadd_ps(dx, rx, _mm256_fmadd_ps(dy, ry, _mm256_mul_ps(dz, rz)));
-            let srx = _mm256_fmadd_ps(sxx, rx, _mm256_fmadd_ps(sxy, ry, _mm256_mul_ps(sxz, rz)));
-            let sry = _mm256_fmadd_ps(sxy, rx, _mm256_fmadd_ps(syy, ry, _mm256_mul_ps(syz, rz)));
-            let srz = _mm256_fmadd_ps(sxz, rx, _mm256_fmadd_ps(syz, ry, _mm256_mul_ps(szz, rz)));
-            let rsr = _mm256_fmadd_ps(rx, srx, _mm256_fmadd_ps(ry, sry, _mm256_mul_ps(rz, srz)));
-            // a = 15 RSR/R² − 3 tr S + 3 D·R
-            let a = _mm256_fmadd_ps(
-                _mm256_mul_ps(s(15.0), rsr),
-                inv_r2,
-                _mm256_fmsub_ps(s(3.0), dr, tr3),
-            );
-            let six = s(6.0);
-            let fx = _mm256_fmsub_ps(a, rx, _mm256_fmadd_ps(six, srx, _mm256_mul_ps(r2, dx)));
-            let fy = _mm256_fmsub_ps(a, ry, _mm256_fmadd_ps(six, sry, _mm256_mul_ps(r2, dy)));
-            let fz = _mm256_fmsub_ps(a, rz, _mm256_fmadd_ps(six, srz, _mm256_mul_ps(r2, dz)));
-            ax[i] = _mm256_fmadd_ps(inv_r5, fx, ax[i]);
-            ay[i] = _mm256_fmadd_ps(inv_r5, fy, ay[i]);
-            az[i] = _mm256_fmadd_ps(inv_r5, fz, az[i]);
+    let f = 15.0 / 128.0;
+    // 6 S R/32 = 1.6 S' R.
+    let six = s(6.0 * 128.0 / (15.0 * 32.0));
+    let mut prep = [[0.0f32; 17]; CHUNK];
+    for chunk in cells.chunks(CHUNK) {
+        // With z = 2/R from `twice_rsqrt_avx2`: 1/R² = z²/4 and 1/R⁵ = z⁵/32.
+        // The powers of two and the constant factors go into the cell's
+        // moments: S' = (15/128) S, so that R·S'·R z² = (15 R·S·R/R²)/32; D/32
+        // and 3D/32; then f' = f/32 is linear in them and 4πH = z⁵ f'.
+        for (p, c) in prep.iter_mut().zip(chunk) {
+            let tr = c.s[0] + c.s[1] + c.s[2];
+            *p = [
+                c.c[0],
+                c.c[1],
+                c.c[2],
+                c.d[0] / 32.0,
+                c.d[1] / 32.0,
+                c.d[2] / 32.0,
+                c.d[0] * (3.0 / 32.0),
+                c.d[1] * (3.0 / 32.0),
+                c.d[2] * (3.0 / 32.0),
+                c.s[0] * f,
+                c.s[1] * f,
+                c.s[2] * f,
+                c.s[3] * f,
+                c.s[4] * f,
+                c.s[5] * f,
+                -(3.0 / 32.0) * tr,
+                0.0,
+            ];
         }
-    }
-    for i in 0..QUARTER {
-        // SAFETY: as for the loads.
-        unsafe {
-            _mm256_storeu_ps(acc.x.as_mut_ptr().add(8 * i), ax[i]);
-            _mm256_storeu_ps(acc.y.as_mut_ptr().add(8 * i), ay[i]);
-            _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), az[i]);
+        // One 8-lane group at a time over the chunk, so that its targets and
+        // sums stay in registers; each lane still sums the cells in order.
+        for i in 0..QUARTER {
+            let (tx, ty, tz) = (ld8!(t.x, i), ld8!(t.y, i), ld8!(t.z, i));
+            let (mut ax, mut ay, mut az) = (ld8!(acc.x, i), ld8!(acc.y, i), ld8!(acc.z, i));
+            for p in &prep[..chunk.len()] {
+                let rx = _mm256_sub_ps(tx, s(p[0]));
+                let ry = _mm256_sub_ps(ty, s(p[1]));
+                let rz = _mm256_sub_ps(tz, s(p[2]));
+                let r2 = _mm256_fmadd_ps(rx, rx, _mm256_fmadd_ps(ry, ry, _mm256_mul_ps(rz, rz)));
+                let z = twice_rsqrt_avx2(r2);
+                let z2 = _mm256_mul_ps(z, z);
+                let z5 = _mm256_mul_ps(_mm256_mul_ps(z2, z2), z);
+                // 3 D·R/32 − 3 tr S/32
+                let dr = _mm256_fmadd_ps(
+                    s(p[6]),
+                    rx,
+                    _mm256_fmadd_ps(s(p[7]), ry, _mm256_fmadd_ps(s(p[8]), rz, s(p[15]))),
+                );
+                let (sxx, syy, szz) = (s(p[9]), s(p[10]), s(p[11]));
+                let (sxy, sxz, syz) = (s(p[12]), s(p[13]), s(p[14]));
+                let srx =
+                    _mm256_fmadd_ps(sxx, rx, _mm256_fmadd_ps(sxy, ry, _mm256_mul_ps(sxz, rz)));
+                let sry =
+                    _mm256_fmadd_ps(sxy, rx, _mm256_fmadd_ps(syy, ry, _mm256_mul_ps(syz, rz)));
+                let srz =
+                    _mm256_fmadd_ps(sxz, rx, _mm256_fmadd_ps(syz, ry, _mm256_mul_ps(szz, rz)));
+                let rsr =
+                    _mm256_fmadd_ps(rx, srx, _mm256_fmadd_ps(ry, sry, _mm256_mul_ps(rz, srz)));
+                // a/32 = (15 RSR/R² − 3 tr S + 3 D·R)/32
+                let a = _mm256_fmadd_ps(rsr, z2, dr);
+                let fx =
+                    _mm256_fmsub_ps(a, rx, _mm256_fmadd_ps(six, srx, _mm256_mul_ps(r2, s(p[3]))));
+                let fy =
+                    _mm256_fmsub_ps(a, ry, _mm256_fmadd_ps(six, sry, _mm256_mul_ps(r2, s(p[4]))));
+                let fz =
+                    _mm256_fmsub_ps(a, rz, _mm256_fmadd_ps(six, srz, _mm256_mul_ps(r2, s(p[5]))));
+                ax = _mm256_fmadd_ps(z5, fx, ax);
+                ay = _mm256_fmadd_ps(z5, fy, ay);
+                az = _mm256_fmadd_ps(z5, fz, az);
+            }
+            // SAFETY: as for the loads.
+            unsafe {
+                _mm256_storeu_ps(acc.x.as_mut_ptr().add(8 * i), ax);
+                _mm256_storeu_ps(acc.y.as_mut_ptr().add(8 * i), ay);
+                _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), az);
+            }
         }
     }
 }
@@ -400,27 +449,14 @@ mod tests {
             return;
         }
         // SAFETY (both closures): the CPU has AVX2 and FMA (checked above).
-        let raw = max_rsqrt_error(|x| unsafe { one_step(x, 0) });
-        let one = max_rsqrt_error(|x| unsafe { one_step(x, 1) });
-        let two = max_rsqrt_error(|x| unsafe { rsqrt_nr_avx2(x) });
-        eprintln!(
-            "rsqrt relative error: estimate {raw:.2e}, one Newton step {one:.2e}, two {two:.2e}"
-        );
+        let raw = max_rsqrt_error(|x| unsafe { _mm256_rsqrt_ps(x) });
+        let one =
+            max_rsqrt_error(|x| unsafe { _mm256_mul_ps(_mm256_set1_ps(0.5), twice_rsqrt_avx2(x)) });
+        eprintln!("rsqrt relative error: estimate {raw:.2e}, one Newton step {one:.2e}");
         assert!(raw < 1.5 / 4096.0, "{raw}");
-        // f32 rounding is 6e-8 (half a unit in the last place); within one unit.
-        assert!(two < 1.2e-7, "{two}");
-
-        /// The estimate with `steps` (0 or 1) Newton steps of the AVX-512 form.
-        #[target_feature(enable = "avx2,fma")]
-        fn one_step(x: __m256, steps: usize) -> __m256 {
-            let y = _mm256_rsqrt_ps(x);
-            if steps == 0 {
-                return y;
-            }
-            let hx = _mm256_mul_ps(_mm256_set1_ps(0.5), x);
-            let t = _mm256_fnmadd_ps(_mm256_mul_ps(hx, y), y, _mm256_set1_ps(1.5));
-            _mm256_mul_ps(y, t)
-        }
+        // 1.5 ε² for the estimate's ε = 1.5·2⁻¹² is 2.0e-7, plus f32 rounding;
+        // the tree's own error is ~4e-4.
+        assert!(one < 2.6e-7, "{one}");
     }
 
     /// Field ·4π of `s` at (x, y, z) in f64, with the kernel of
@@ -511,7 +547,8 @@ mod tests {
                 assert!(g[a].is_finite(), "lane {j}");
                 let e = (g[a] as f64 - want[a]).abs() / scale;
                 worst = worst.max(e);
-                // f32 rounding of ~300 terms of ~30 operations each.
+                // f32 rounding of ~300 terms of ~30 operations each, and
+                // 5 × 2e-7 from 1/r⁵ (one Newton step).
                 assert!(e < 2e-6, "lane {j} axis {a}: {} vs f64 {}", g[a], want[a]);
                 let ep = (g[a] - p[a]).abs() as f64 / scale;
                 assert!(
@@ -527,6 +564,31 @@ mod tests {
             300 * BLOCK
         );
         assert!(near > 100, "{near} pairs inside h");
+        // The far-only loop on the far sources (all ≥ 5 cm > h away).
+        let mut far = Sources::default();
+        for k in (0..300).filter(|k| k % 10 == 0 && k % 50 != 0) {
+            far.push(
+                glam::Vec3::new(s.x[k], s.y[k], s.z[k]),
+                glam::Vec3::new(s.mx[k], s.my[k], s.mz[k]),
+            );
+        }
+        let mut got = Acc::default();
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        unsafe { p2p_far_avx2(&t, &mut got, &far, 0, far.x.len(), h as f32) };
+        for j in 0..BLOCK {
+            let (want, scale) = p2p_f64(&far, [tx[j] as f64, ty[j] as f64, tz[j] as f64], h);
+            let g = [got.x[j], got.y[j], got.z[j]];
+            for a in 0..3 {
+                // 5 × 2e-7 from 1/r⁵ (one Newton step), plus rounding.
+                let e = (g[a] as f64 - want[a]).abs() / scale;
+                assert!(
+                    e < 2e-6,
+                    "far lane {j} axis {a}: {} vs f64 {}",
+                    g[a],
+                    want[a]
+                );
+            }
+        }
     }
 
     #[test]

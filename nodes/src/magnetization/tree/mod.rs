@@ -30,7 +30,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::fmm::{self, Local, Multipole as Expansion, NQ, Potential};
-use super::kernel::{Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p2p};
+use super::kernel::{Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p2p, p2p_far};
 
 mod direct;
 
@@ -74,7 +74,11 @@ struct Block {
     lo: u32,
     hi: u32,
     group: u32,
+    /// Leaves summed directly that may come within `h` of a target.
     near: (u32, u32),
+    /// Leaves summed directly that are wholly beyond `h` from the block's box
+    /// (the cheaper [`p2p_far`]).
+    distant: (u32, u32),
     far: (u32, u32),
 }
 
@@ -124,8 +128,8 @@ const THETA_L_PER_THETA: f32 = 2.5;
 /// Largest M2L opening angle (beyond it the order-6 expansions lose accuracy quickly).
 const THETA_L_MAX: f32 = 0.6;
 
-/// A block's direct ranges and multipole cells, while building.
-type BlockLists = (Vec<(u32, u32)>, Vec<u32>);
+/// A block's direct ranges (near, distant) and multipole cells, while building.
+type BlockLists = (Vec<(u32, u32)>, Vec<(u32, u32)>, Vec<u32>);
 
 /// The dipole sum over a fixed set of positions.
 pub struct DipoleSum {
@@ -144,6 +148,7 @@ pub struct DipoleSum {
     multipoles: Vec<Multipole>,
     blocks: Vec<Block>,
     near: Vec<(u32, u32)>,
+    distant: Vec<(u32, u32)>,
     far: Vec<u32>,
     groups: Vec<Group>,
     /// Target cells, parents before children; `tlevels` bounds each depth.
@@ -221,6 +226,7 @@ impl DipoleSum {
             multipoles: Vec::new(),
             blocks: Vec::new(),
             near: Vec::new(),
+            distant: Vec::new(),
             far: Vec::new(),
             groups: Vec::new(),
             targets: Vec::new(),
@@ -459,7 +465,8 @@ impl DipoleSum {
     /// Each block's Barnes–Hut lists over the cells its group left to it:
     /// cells far enough from the block's box (size < θ · distance, and wholly
     /// outside the smoothing radius) are used as multipoles, the rest are
-    /// opened down to leaves, which are summed directly.
+    /// opened down to leaves, which are summed directly (those wholly beyond
+    /// `h` from the box by the cheaper [`p2p_far`]).
     fn build_lists(&mut self, theta: f32, candidates: &[Vec<u32>]) {
         let h = self.h;
         let cells = &self.cells;
@@ -477,6 +484,7 @@ impl DipoleSum {
                     bmax = bmax.max(p);
                 }
                 let mut near: Vec<(u32, u32)> = Vec::new();
+                let mut distant: Vec<(u32, u32)> = Vec::new();
                 let mut far = Vec::new();
                 let mut stack: Vec<u32> = candidates[blk.group as usize]
                     .iter()
@@ -490,10 +498,15 @@ impl DipoleSum {
                     if c.radius < theta * d && d - c.radius > h {
                         far.push(ci);
                     } else if c.n_children == 0 {
+                        let list = if d - c.radius > h {
+                            &mut distant
+                        } else {
+                            &mut near
+                        };
                         // Merge with the previous range when contiguous.
-                        match near.last_mut() {
+                        match list.last_mut() {
                             Some(last) if last.1 == c.lo => last.1 = c.hi,
-                            _ => near.push((c.lo, c.hi)),
+                            _ => list.push((c.lo, c.hi)),
                         }
                     } else {
                         // Push children in reverse so they are visited in order.
@@ -503,17 +516,22 @@ impl DipoleSum {
                     }
                 }
                 near.sort_unstable();
-                (near, far)
+                distant.sort_unstable();
+                (near, distant, far)
             })
             .collect();
         self.near.clear();
+        self.distant.clear();
         self.far.clear();
-        for (blk, (near, far)) in self.blocks.iter_mut().zip(per_block) {
+        for (blk, (near, distant, far)) in self.blocks.iter_mut().zip(per_block) {
             let n0 = self.near.len() as u32;
+            let d0 = self.distant.len() as u32;
             let f0 = self.far.len() as u32;
             self.near.extend_from_slice(&near);
+            self.distant.extend_from_slice(&distant);
             self.far.extend_from_slice(&far);
             blk.near = (n0, self.near.len() as u32);
+            blk.distant = (d0, self.distant.len() as u32);
             blk.far = (f0, self.far.len() as u32);
         }
     }
@@ -526,7 +544,9 @@ impl DipoleSum {
                 ..Default::default()
             };
         }
-        let near: u64 = self.near.iter().map(|(a, b)| (b - a) as u64).sum();
+        let near: u64 = (self.near.iter().chain(&self.distant))
+            .map(|(a, b)| (b - a) as u64)
+            .sum();
         let nb = self.blocks.len() as f64;
         let ng = self.groups.len() as f64;
         InteractionCounts {
@@ -744,6 +764,9 @@ impl DipoleSum {
                 if tree {
                     for &(a, e) in &this.near[blk.near.0 as usize..blk.near.1 as usize] {
                         p2p(&t, &mut acc, s, a as usize, e as usize, this.h);
+                    }
+                    for &(a, e) in &this.distant[blk.distant.0 as usize..blk.distant.1 as usize] {
+                        p2p_far(&t, &mut acc, s, a as usize, e as usize, this.h);
                     }
                     let far = &this.far[blk.far.0 as usize..blk.far.1 as usize];
                     // Gather the block's multipoles contiguously for the inner loop

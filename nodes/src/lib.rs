@@ -4,6 +4,7 @@ use ferroflow_engine::node::Registry;
 
 pub mod export;
 pub mod force;
+pub mod isa;
 pub mod lattice;
 pub mod magnetization;
 pub mod magnets;

@@ -1,5 +1,5 @@
-//! Test helper: runs a YAML graph of built-in nodes and keeps the last value
-//! of every output.
+//! Test helpers: a runner for YAML graphs of built-in nodes (keeping the
+//! last value of every output) and pseudo-random test data.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -61,4 +61,16 @@ pub fn field<'a>(out: &'a BTreeMap<String, Arc<Stream>>, key: &str) -> &'a Vecto
     out.get(key)
         .and_then(|s| s.as_vector_field())
         .unwrap_or_else(|| panic!("no vector field on {key}"))
+}
+
+/// Deterministic pseudo-random 64-bit words (SplitMix64), for test data.
+pub fn splitmix64(seed: u64) -> impl FnMut() -> u64 {
+    let mut s = seed;
+    move || {
+        s = s.wrapping_add(0x9E3779B97F4A7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        z ^ (z >> 31)
+    }
 }

@@ -16,47 +16,15 @@
 //! outside and the target loop inside, so the compiler vectorizes across
 //! targets without reordering any sum (deterministic). With AVX-512 or
 //! AVX2+FMA [`p2p`], [`p2p_far`] and [`m2p`] run the intrinsic loops of
-//! `super::simd` (see [`Isa`]); otherwise these portable loops run, which
+//! `super::simd` (see [`crate::isa`]); otherwise these portable loops run, which
 //! `multiversion` compiles for AVX2+FMA too.
-
-use std::sync::OnceLock;
 
 use multiversion::multiversion;
 
+use crate::isa::{Isa, isa};
+
 /// Targets per block (two AVX-512 vectors, four AVX2 vectors).
 pub const BLOCK: usize = 32;
-
-/// The block loops [`p2p`] and [`m2p`] run on this CPU.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Isa {
-    /// `simd::p2p`, `simd::m2p` (16 lanes).
-    Avx512,
-    /// `simd::p2p_avx2`, `simd::p2p_far_avx2`, `simd::m2p_avx2` (8 lanes;
-    /// e.g. AMD Zen 3).
-    Avx2Fma,
-    /// [`p2p_portable`], [`m2p_portable`].
-    Portable,
-}
-
-/// The instruction set of the block loops, detected once per process (the
-/// loops are called hundreds of times per block).
-#[inline]
-pub fn isa() -> Isa {
-    static ISA: OnceLock<Isa> = OnceLock::new();
-    *ISA.get_or_init(|| {
-        #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::is_x86_feature_detected as has;
-            if has!("avx512f") {
-                return Isa::Avx512;
-            }
-            if has!("avx2") && has!("fma") {
-                return Isa::Avx2Fma;
-            }
-        }
-        Isa::Portable
-    })
-}
 
 /// 1/(4π).
 pub const INV_4PI: f32 = 0.079_577_47;
@@ -168,7 +136,7 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
         Isa::Avx512 => unsafe { super::simd::p2p(t, acc, s, lo, hi, h) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
-        Isa::Avx2Fma => unsafe { super::simd::p2p_avx2(t, acc, s, lo, hi, h) },
+        Isa::Avx2 => unsafe { super::simd::p2p_avx2(t, acc, s, lo, hi, h) },
         _ => p2p_portable(t, acc, s, lo, hi, h),
     }
 }
@@ -181,7 +149,7 @@ pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize
     match isa() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
-        Isa::Avx2Fma => unsafe { super::simd::p2p_far_avx2(t, acc, s, lo, hi, h) },
+        Isa::Avx2 => unsafe { super::simd::p2p_far_avx2(t, acc, s, lo, hi, h) },
         _ => p2p(t, acc, s, lo, hi, h),
     }
 }
@@ -239,7 +207,7 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
         Isa::Avx512 => unsafe { super::simd::m2p(t, acc, cells) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
-        Isa::Avx2Fma => unsafe { super::simd::m2p_avx2(t, acc, cells) },
+        Isa::Avx2 => unsafe { super::simd::m2p_avx2(t, acc, cells) },
         _ => m2p_portable(t, acc, cells),
     }
 }

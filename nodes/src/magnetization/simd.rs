@@ -1,5 +1,5 @@
 //! AVX-512 and AVX2+FMA versions of the block loops of [`super::kernel`],
-//! chosen once at run time by `kernel::isa`. The portable loops need a square
+//! chosen once at run time by `crate::isa`. The portable loops need a square
 //! root and a division per pair; here 1/r comes from a reciprocal square root
 //! estimate and one Newton step: `rsqrt14` with AVX-512 (relative error ~1e-8
 //! before rounding; about twice as fast as the portable loops on Intel),
@@ -408,14 +408,8 @@ mod tests {
 
     /// Deterministic pseudo-random numbers in [0, 1) (SplitMix64).
     fn rng(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s.wrapping_add(0x9E3779B97F4A7C15);
-            let mut z = s;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        }
+        let mut next = crate::testutil::splitmix64(seed);
+        move || (next() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     /// Largest relative error of `f` against 1/√x in f64 over every f32 in

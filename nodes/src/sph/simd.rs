@@ -1,6 +1,6 @@
 //! Vector versions of the hot pair loops (neighbour-list build, the
 //! density-rate, pressure and viscosity passes) for AVX-512 (16 lanes) and
-//! AVX2 (8 lanes, with FMA and F16C), selected at run time with [`isa`]
+//! AVX2 (8 lanes, with FMA and F16C), selected at run time with [`isa`] (`crate::isa`)
 //! and reached through the [`Lanes`] trait, so each chunk loop is written
 //! once and compiled per instruction set; the scalar loops in `neighbors`
 //! and `pressure` are the reference and the fallback. Each particle's sum
@@ -14,84 +14,7 @@ use half::f16;
 
 use super::neighbors::Pairs;
 
-/// The instruction set the SPH pair loops run with.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Isa {
-    /// The scalar reference loops.
-    Scalar,
-    /// 8 lanes: AVX2 with FMA, F16C and POPCNT (every x86-64 CPU since
-    /// Haswell / Zen has them all).
-    Avx2,
-    /// 16 lanes: AVX-512F with POPCNT (every AVX-512 CPU has it: the filters
-    /// count their hits per block, and without it the count is a dozen
-    /// shifts and adds).
-    Avx512,
-}
-
-/// The widest instruction set this CPU runs (detected once), or a narrower
-/// one the environment variable `FERROFLOW_SPH_ISA` asks for (`scalar`,
-/// `avx2`, `avx512`; to test the narrower loops on a wider CPU:
-/// `FERROFLOW_SPH_ISA=avx2 cargo test --release -p ferroflow-nodes sph`).
-/// `FERROFLOW_SPH_SCALAR` (any value) means `scalar`. A request the CPU
-/// cannot run, or an unknown name, falls back to the detected set (with a
-/// warning on stderr).
-pub fn isa() -> Isa {
-    static ON: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| {
-        let best = detected();
-        let asked = if std::env::var_os("FERROFLOW_SPH_SCALAR").is_some() {
-            Some("scalar".to_string())
-        } else {
-            std::env::var("FERROFLOW_SPH_ISA").ok()
-        };
-        let Some(asked) = asked else { return best };
-        let want = match asked.trim().to_ascii_lowercase().as_str() {
-            "scalar" => Some(Isa::Scalar),
-            "avx2" => Some(Isa::Avx2),
-            "avx512" => Some(Isa::Avx512),
-            _ => None,
-        };
-        match want {
-            Some(w) if rank(w) <= rank(best) => w,
-            _ => {
-                eprintln!(
-                    "warning: FERROFLOW_SPH_ISA={asked:?}: expected scalar, avx2 or avx512 \
-                     that this CPU runs (it runs up to {best:?}); using {best:?}"
-                );
-                best
-            }
-        }
-    })
-}
-
-fn rank(i: Isa) -> u8 {
-    match i {
-        Isa::Scalar => 0,
-        Isa::Avx2 => 1,
-        Isa::Avx512 => 2,
-    }
-}
-
-/// The widest instruction set of this CPU.
-fn detected() -> Isa {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::is_x86_feature_detected as has;
-        if has!("avx512f") && has!("popcnt") {
-            return Isa::Avx512;
-        }
-        if has!("avx2") && has!("fma") && has!("f16c") && has!("popcnt") {
-            return Isa::Avx2;
-        }
-    }
-    Isa::Scalar
-}
-
-/// Whether the AVX-512 loops run (see [`isa`]).
-#[inline]
-pub fn avx512() -> bool {
-    isa() == Isa::Avx512
-}
+pub use crate::isa::{Isa, isa};
 
 /// Candidates within the support radius of one particle, compacted as
 /// struct of arrays: offsets d = x_i − x_j (their indices go straight to
@@ -2079,7 +2002,7 @@ mod tests {
 
     #[test]
     fn joint_lane_sums_match_single_ones_bitwise() {
-        if !avx512() {
+        if isa() != Isa::Avx512 {
             return;
         }
         let mut s = 99u64;
@@ -2118,7 +2041,7 @@ mod tests {
     /// The AVX2 joint lane sums against single ones, as above for AVX-512.
     #[test]
     fn avx2_joint_lane_sums_match_single_ones_bitwise() {
-        if rank(detected()) < rank(Isa::Avx2) {
+        if crate::isa::detected() < Isa::Avx2 {
             return;
         }
         let mut s = 7u64;

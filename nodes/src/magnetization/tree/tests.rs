@@ -4,14 +4,8 @@ use super::*;
 
 /// Deterministic pseudo-random numbers in [0, 1) (SplitMix64).
 fn rng(seed: u64) -> impl FnMut() -> f32 {
-    let mut s = seed;
-    move || {
-        s = s.wrapping_add(0x9E3779B97F4A7C15);
-        let mut z = s;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
-        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
-    }
+    let mut next = crate::testutil::splitmix64(seed);
+    move || (next() >> 40) as f32 / (1u64 << 24) as f32
 }
 
 fn rms_rel(a: &[Vec3], b: &[Vec3]) -> f64 {

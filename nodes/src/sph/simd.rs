@@ -1785,16 +1785,20 @@ mod avx2 {
 
     /// AVX2 `density_rate` (see the AVX-512 one).
     ///
+    /// Not a `target_feature` function, so that it always inlines into the
+    /// pass (`pressure::rate_chunk_avx2`, compiled for AVX2 as a whole):
+    /// called per particle, its call, register set-up and lane sum were
+    /// a fifth of the pass. Callers must run in such a function.
+    ///
     /// # Safety
     /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
     /// list lies inside `v`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    #[inline(always)]
     pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
         // SAFETY: forwarded; rows only where they stay inside `v`.
         unsafe {
             if (p.hi as usize) < v.len() {
-                density_rate_from::<true>(p, v, vi)
+                density_rate_rows(p, v, vi)
             } else {
                 density_rate_gathered(p, v, vi)
             }
@@ -1811,17 +1815,6 @@ mod avx2 {
     #[inline(never)]
     #[target_feature(enable = "avx2,fma,f16c,popcnt")]
     unsafe fn density_rate_gathered(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
-        // SAFETY: forwarded.
-        unsafe { density_rate_from::<false>(p, v, vi) }
-    }
-
-    /// [`density_rate`], neighbour velocities read as rows if `ROWS`.
-    ///
-    /// # Safety
-    /// As [`density_rate`]; `p.hi < v.len()` if `ROWS`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
-    unsafe fn density_rate_from<const ROWS: bool>(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
         let n = p.len();
         assert!(p.padded(), "pair arrays without their padding");
         let (vx, vy, vz) = (
@@ -1840,59 +1833,155 @@ mod avx2 {
                 let gx = load_half(p.gx, k, lanes);
                 let gy = load_half(p.gy, k, lanes);
                 let gz = load_half(p.gz, k, lanes);
-                let (ux, uy, uz) = neighbours3::<ROWS>(&p, v, k, lanes, &js);
-                let d = _mm256_add_ps(
-                    _mm256_add_ps(
-                        _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
-                        _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
-                    ),
-                    _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
-                );
-                acc = _mm256_add_ps(acc, d);
+                let (ux, uy, uz) = neighbours3::<false>(&p, v, k, lanes, &js);
+                acc = _mm256_add_ps(acc, rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz));
             }
             k += 8;
         }
         hsum(acc)
     }
 
-    /// AVX2 `pressure_sum` (see the AVX-512 one).
+    /// (v_i − v_j)·V_j ∇W_ij per lane, in the scalar loop's order.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rate_terms(
+        vx: __m256,
+        vy: __m256,
+        vz: __m256,
+        ux: __m256,
+        uy: __m256,
+        uz: __m256,
+        gx: __m256,
+        gy: __m256,
+        gz: __m256,
+    ) -> __m256 {
+        // SAFETY: arithmetic only, AVX as the caller runs.
+        unsafe {
+            _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
+                    _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
+                ),
+                _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
+            )
+        }
+    }
+
+    /// [`density_rate`] with the neighbour velocities read as rows
+    /// (`p.hi < v.len()`), whole blocks unmasked (see [`blocks`]).
     ///
     /// # Safety
-    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
-    /// list lies inside `kk`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    /// As [`density_rate`]; `p.hi < v.len()`.
+    #[inline(always)]
+    unsafe fn density_rate_rows(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        // SAFETY: AVX2 as the caller runs; the indices read as `indices`
+        // requires, the pairs in whole blocks inside the padded arrays
+        // (checked above); rows as `rows3` requires, since every index lies
+        // below `p.hi` < `v.len()`.
+        unsafe {
+            let (vx, vy, vz) = (
+                _mm256_set1_ps(vi.x),
+                _mm256_set1_ps(vi.y),
+                _mm256_set1_ps(vi.z),
+            );
+            let mut acc = _mm256_setzero_ps();
+            blocks(
+                n,
+                #[inline(always)]
+                |k, mask| {
+                    let (ux, uy, uz) = rows3(v, &indices(&p, k));
+                    let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
+                    let d = rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz);
+                    acc = _mm256_add_ps(acc, keep(d, mask));
+                },
+            );
+            hsum(acc)
+        }
+    }
+
+    /// A half-precision pair array's lanes `k..k + 8` as f32.
+    ///
+    /// # Safety
+    /// AVX and F16C as the caller runs; `k + 8 <= a.len()`.
+    #[inline(always)]
+    unsafe fn half8(a: &[f16], k: usize) -> __m256 {
+        debug_assert!(k + 8 <= a.len());
+        // SAFETY: as the caller promises.
+        unsafe { _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(k) as *const __m128i)) }
+    }
+
+    /// Runs `block(k, mask)` over a list of `n` pairs in blocks of 8: whole
+    /// blocks with `mask` `None`, a last partial one with its lanes'
+    /// mask. The passes' lanes past a list read the next list's pairs or
+    /// the zero padding and particles below `Pairs::hi` (all finite), so a
+    /// block masks its terms once instead of every load.
+    #[inline(always)]
+    fn blocks(n: usize, mut block: impl FnMut(usize, Option<__m256>)) {
+        let mut k = 0;
+        while k + 8 <= n {
+            block(k, None);
+            k += 8;
+        }
+        if k < n {
+            // SAFETY: AVX2 as the caller (a pass compiled for it) runs.
+            block(k, Some(unsafe { _mm256_castsi256_ps(tail(n - k)) }));
+        }
+    }
+
+    /// `v` with the lanes outside `mask` zero (all kept if `None`).
+    ///
+    /// # Safety
+    /// AVX as the caller runs.
+    #[inline(always)]
+    unsafe fn keep(v: __m256, mask: Option<__m256>) -> __m256 {
+        // SAFETY: as the caller promises.
+        mask.map_or(v, |m| unsafe { _mm256_and_ps(v, m) })
+    }
+
+    /// AVX2 `pressure_sum` (see the AVX-512 one). Not a `target_feature`
+    /// function, so that it always inlines (see [`density_rate`]).
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`), run inside a function
+    /// compiled for them; every index of the list lies inside `kk`.
+    #[inline(always)]
     pub unsafe fn pressure_sum(p: Pairs<'_>, kk: &[f32], ki: f32) -> Vec3 {
         let n = p.len();
         assert!(p.padded(), "pair arrays without their padding");
-        let vki = _mm256_set1_ps(ki);
-        let z = _mm256_setzero_ps();
-        let (mut ax, mut ay, mut az) = (z, z, z);
-        let mut k = 0;
-        while k < n {
-            let lanes = tail(n - k);
-            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
-            // the padded pair arrays (checked above); gathered indices are list entries.
-            unsafe {
-                let kj = _mm256_and_ps(scalars(kk, &indices(&p, k)), _mm256_castsi256_ps(lanes));
-                let s = _mm256_add_ps(vki, kj);
-                ax = _mm256_add_ps(ax, _mm256_mul_ps(load_half(p.gx, k, lanes), s));
-                ay = _mm256_add_ps(ay, _mm256_mul_ps(load_half(p.gy, k, lanes), s));
-                az = _mm256_add_ps(az, _mm256_mul_ps(load_half(p.gz, k, lanes), s));
-            }
-            k += 8;
+        // SAFETY: AVX2 as the caller runs; the indices read as `indices`
+        // requires and the pairs in whole blocks inside the padded arrays
+        // (checked above); `kk` at list entries (and, past the list, at
+        // entries of the chunk's candidate range, inside `kk` too).
+        unsafe {
+            let vki = _mm256_set1_ps(ki);
+            let z = _mm256_setzero_ps();
+            let (mut ax, mut ay, mut az) = (z, z, z);
+            blocks(
+                n,
+                #[inline(always)]
+                |k, mask| {
+                    let kj = scalars(kk, &indices(&p, k));
+                    let s = keep(_mm256_add_ps(vki, kj), mask);
+                    ax = _mm256_add_ps(ax, _mm256_mul_ps(half8(p.gx, k), s));
+                    ay = _mm256_add_ps(ay, _mm256_mul_ps(half8(p.gy, k), s));
+                    az = _mm256_add_ps(az, _mm256_mul_ps(half8(p.gz, k), s));
+                },
+            );
+            let [x, y, z, ..] = hsum8([ax, ay, az, z, z, z, z, z]);
+            Vec3::new(x, y, z)
         }
-        let [x, y, z, ..] = hsum8([ax, ay, az, z, z, z, z, z]);
-        Vec3::new(x, y, z)
     }
 
-    /// AVX2 `viscosity_sum` (see the AVX-512 one).
+    /// AVX2 `viscosity_sum` (see the AVX-512 one). Not a `target_feature`
+    /// function, so that it always inlines (see [`density_rate`]).
     ///
     /// # Safety
-    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
-    /// list lies inside `v` and `kk` (unless empty).
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`), run inside a function
+    /// compiled for them; every index of the list lies inside `v` and `kk`
+    /// (unless empty).
+    #[inline(always)]
     pub unsafe fn viscosity_sum(
         p: Pairs<'_>,
         v: &[Vec3],
@@ -1903,7 +1992,7 @@ mod avx2 {
         // SAFETY: forwarded; rows only where they stay inside `v`.
         unsafe {
             if (p.hi as usize) < v.len() {
-                viscosity_sum_from::<true>(p, v, kk, vi, ki)
+                viscosity_sum_rows(p, v, kk, vi, ki)
             } else {
                 viscosity_sum_gathered(p, v, kk, vi, ki)
             }
@@ -1920,23 +2009,6 @@ mod avx2 {
     #[inline(never)]
     #[target_feature(enable = "avx2,fma,f16c,popcnt")]
     unsafe fn viscosity_sum_gathered(
-        p: Pairs<'_>,
-        v: &[Vec3],
-        kk: &[f32],
-        vi: Vec3,
-        ki: f32,
-    ) -> (Vec3, Vec3, f32) {
-        // SAFETY: forwarded.
-        unsafe { viscosity_sum_from::<false>(p, v, kk, vi, ki) }
-    }
-
-    /// [`viscosity_sum`], neighbour velocities read as rows if `ROWS`.
-    ///
-    /// # Safety
-    /// As [`viscosity_sum`]; `p.hi < v.len()` if `ROWS`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
-    unsafe fn viscosity_sum_from<const ROWS: bool>(
         p: Pairs<'_>,
         v: &[Vec3],
         kk: &[f32],
@@ -1963,18 +2035,12 @@ mod avx2 {
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
                 let js = indices(&p, k);
-                let (ux, uy, uz) = neighbours3::<ROWS>(&p, v, k, lanes, &js);
+                let (ux, uy, uz) = neighbours3::<false>(&p, v, k, lanes, &js);
                 let gx = load_half(p.gx, k, lanes);
                 let gy = load_half(p.gy, k, lanes);
                 let gz = load_half(p.gz, k, lanes);
                 let c = load_half(p.cv, k, lanes);
-                let vg = _mm256_add_ps(
-                    _mm256_add_ps(
-                        _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
-                        _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
-                    ),
-                    _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
-                );
+                let vg = rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz);
                 rate = _mm256_add_ps(rate, vg);
                 let f = _mm256_mul_ps(vg, c);
                 ax = _mm256_add_ps(ax, _mm256_mul_ps(gx, f));
@@ -1992,6 +2058,64 @@ mod avx2 {
         }
         let [ax, ay, az, px, py, pz, rate, _] = hsum8([ax, ay, az, px, py, pz, rate, z]);
         (Vec3::new(ax, ay, az), Vec3::new(px, py, pz), rate)
+    }
+
+    /// [`viscosity_sum`] with the neighbour velocities read as rows
+    /// (`p.hi < v.len()`), whole blocks unmasked (see [`blocks`]).
+    ///
+    /// # Safety
+    /// As [`viscosity_sum`]; `p.hi < v.len()`.
+    #[inline(always)]
+    unsafe fn viscosity_sum_rows(
+        p: Pairs<'_>,
+        v: &[Vec3],
+        kk: &[f32],
+        vi: Vec3,
+        ki: f32,
+    ) -> (Vec3, Vec3, f32) {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        let warm = !kk.is_empty();
+        // SAFETY: AVX2 as the caller runs; the indices read as `indices`
+        // requires, the pairs in whole blocks inside the padded arrays
+        // (checked above); rows as `rows3` requires (every index below
+        // `p.hi` < `v.len()`), `kk` at indices below `p.hi` too.
+        unsafe {
+            let (vx, vy, vz) = (
+                _mm256_set1_ps(vi.x),
+                _mm256_set1_ps(vi.y),
+                _mm256_set1_ps(vi.z),
+            );
+            let vki = _mm256_set1_ps(ki);
+            let z = _mm256_setzero_ps();
+            let (mut ax, mut ay, mut az) = (z, z, z);
+            let (mut px, mut py, mut pz) = (z, z, z);
+            let mut rate = z;
+            blocks(
+                n,
+                #[inline(always)]
+                |k, mask| {
+                    let js = indices(&p, k);
+                    let (ux, uy, uz) = rows3(v, &js);
+                    let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
+                    let c = half8(p.cv, k);
+                    let vg = keep(rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz), mask);
+                    rate = _mm256_add_ps(rate, vg);
+                    let f = _mm256_mul_ps(vg, c);
+                    ax = _mm256_add_ps(ax, _mm256_mul_ps(gx, f));
+                    ay = _mm256_add_ps(ay, _mm256_mul_ps(gy, f));
+                    az = _mm256_add_ps(az, _mm256_mul_ps(gz, f));
+                    if warm {
+                        let s = keep(_mm256_add_ps(vki, scalars(kk, &js)), mask);
+                        px = _mm256_add_ps(px, _mm256_mul_ps(gx, s));
+                        py = _mm256_add_ps(py, _mm256_mul_ps(gy, s));
+                        pz = _mm256_add_ps(pz, _mm256_mul_ps(gz, s));
+                    }
+                },
+            );
+            let [ax, ay, az, px, py, pz, rate, _] = hsum8([ax, ay, az, px, py, pz, rate, z]);
+            (Vec3::new(ax, ay, az), Vec3::new(px, py, pz), rate)
+        }
     }
 }
 

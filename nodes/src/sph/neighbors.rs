@@ -648,13 +648,17 @@ unsafe fn select_fluid<L: Lanes>(
     }
 }
 
+/// What the build finds for one particle: ρ_i/ρ0, Σ_j V_j ∇W_ij,
+/// Σ_j |V_j ∇W_ij|², fluid count, Σ_b ψ_b ∇W_ib, wall count, and the warm
+/// start's Σ_j (k_i + k_j) V_j ∇W_ij if the sums found it.
+type Sums = (f32, Vec3, f32, u32, Vec3, u32, Option<Vec3>);
+
 /// The second stage: the kernel sums of the `m` fluid neighbours in `hits`
-/// (their V_j ∇W_ij appended to the chunk's lists), then the walls'.
-/// Returns (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
-/// Σ_b ψ_b ∇W_ib, wall count).
+/// (their V_j ∇W_ij appended to the chunk's lists, and the warm start's
+/// sum with `warm` = (k, k_i) where `L` fuses it), then the walls'.
 ///
 /// # Safety
-/// As [`select_fluid`].
+/// As [`select_fluid`]; with `warm`, the hits' indices lie inside its k.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn finish_sums<L: Lanes>(
@@ -666,10 +670,11 @@ unsafe fn finish_sums<L: Lanes>(
     cf: simd::SplineConsts,
     cw: simd::SplineConsts,
     ch: &mut Chunk,
-) -> (f32, Vec3, f32, u32, Vec3, u32) {
+    warm: Option<(&[f32], f32)>,
+) -> Sums {
     // SAFETY: as the caller promises.
     unsafe {
-        let (rho_f, gsum, sq) = L::kernel_sums::<true>(hits, m, cf, Some(ch.g_mut()));
+        let (rho_f, gsum, sq, pw) = L::kernel_sums::<true>(hits, m, cf, Some(ch.g_mut()), warm);
         // Walls: their sums only.
         let mb = L::select(
             &bc.x,
@@ -682,13 +687,13 @@ unsafe fn finish_sums<L: Lanes>(
             hits,
             simd::IndexOut::None,
         );
-        let (rho_b, gb, _) = if mb > 0 {
-            L::kernel_sums::<false>(hits, mb, cw, None)
+        let (rho_b, gb, _, _) = if mb > 0 {
+            L::kernel_sums::<false>(hits, mb, cw, None, None)
         } else {
-            (0.0, Vec3::ZERO, 0.0)
+            (0.0, Vec3::ZERO, 0.0, None)
         };
         // Self term W(0) V = kv.
-        (cf.kv + rho_f + rho_b, gsum, sq, m as u32, gb, mb as u32)
+        (cf.kv + rho_f + rho_b, gsum, sq, m as u32, gb, mb as u32, pw)
     }
 }
 
@@ -1009,9 +1014,11 @@ fn build_chunk<L: Lanes>(
                 let next = (i < p1)
                     .then(|| unsafe { select_fluid::<L>(i, x[i], h2, fc, &mut hits[i & 1], ch) });
                 if let Some((j, mj)) = pending.take() {
-                    // SAFETY: as for the filter.
-                    let sums =
-                        unsafe { finish_sums::<L>(x[j], mj, h2, bc, &mut hits[j & 1], cf, cw, ch) };
+                    let warm = vout.is_some().then(|| (kw, kw[j]));
+                    // SAFETY: as for the filter; hit indices are particles, inside `kw`.
+                    let sums = unsafe {
+                        finish_sums::<L>(x[j], mj, h2, bc, &mut hits[j & 1], cf, cw, ch, warm)
+                    };
                     record::<L>(j, sums, ch, out, vout.as_deref_mut(), kw, dt);
                 }
                 pending = next.map(|m| (i, m));
@@ -1023,6 +1030,10 @@ fn build_chunk<L: Lanes>(
             let mut rho = kernel.w0() * volume;
             let mut gsum = Vec3::ZERO;
             let mut sq = 0.0f32;
+            // The warm start's Σ_j (k_i + k_j) V_j ∇W_ij, from the gradients
+            // in single precision as the AVX2 sums take it.
+            let mut pw = Vec3::ZERO;
+            let ki = if vout.is_some() { kw[i] } else { 0.0 };
             let m = fc.select(xi, h2);
             let mut c = 0;
             for &k in &fc.sel[..m] {
@@ -1037,6 +1048,9 @@ fn build_chunk<L: Lanes>(
                 let g = d * gs;
                 gsum += g;
                 sq += g.length_squared();
+                if vout.is_some() {
+                    pw += g * (ki + kw[j as usize]);
+                }
                 ch.push_pair(
                     j,
                     g,
@@ -1056,27 +1070,27 @@ fn build_chunk<L: Lanes>(
                 rho += boundary.volume * w;
                 gb += d * (boundary.volume * gr);
             }
-            let sums = (rho, gsum, sq, c as u32, gb, m as u32);
+            let sums = (rho, gsum, sq, c as u32, gb, m as u32, Some(pw));
             record::<L>(i, sums, ch, out, vout.as_deref_mut(), kw, dt);
         }
     }
 }
 
-/// Ends particle i's list in [`build_chunk`] and stores what it found:
-/// `sums` = (ρ_i/ρ0, Σ_j V_j ∇W_ij, Σ_j |V_j ∇W_ij|², fluid count,
-/// Σ_b ψ_b ∇W_ib, wall count); applies the warm start if `vout`.
+/// Ends particle i's list in [`build_chunk`] and stores what it found
+/// (`sums`, see [`Sums`]); applies the warm start if `vout` (its fluid sum
+/// over the finished list where the sums did not find it).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn record<L: Lanes>(
     i: usize,
-    sums: (f32, Vec3, f32, u32, Vec3, u32),
+    sums: Sums,
     ch: &mut Chunk,
     out: &mut [Local],
     vout: Option<&mut [Vec3]>,
     kw: &[f32],
     dt: f32,
 ) {
-    let (rho, gsum, sq, count, gb, nb) = sums;
+    let (rho, gsum, sq, count, gb, nb, pw) = sums;
     let end = ch.offsets[i - ch.begin] + count;
     ch.offsets.push(end);
     // Own-stiffness response of the density to a_i = −k_i(Σ_j g_ij + 2 g_b)
@@ -1094,10 +1108,10 @@ fn record<L: Lanes>(
     };
     if let Some(vo) = vout {
         let ki = kw[i];
-        let p = ch.of(i);
         // SAFETY: the instruction set checked by `build_chunk`'s caller;
         // list indices are particles of `kw`.
-        let a = gb * (2.0 * ki) + unsafe { L::pressure_sum(p, kw, ki) };
+        let fluid = pw.unwrap_or_else(|| unsafe { L::pressure_sum(ch.of(i), kw, ki) });
+        let a = gb * (2.0 * ki) + fluid;
         vo[i - ch.begin] -= a * dt;
     }
 }
@@ -1345,6 +1359,74 @@ mod tests {
         assert!(
             isas.is_empty() || (checked[0] > 20 && checked[1] > 1000 && at_end > 10),
             "{checked:?}, {at_end} at the end"
+        );
+    }
+
+    /// The warm start the list build applies (fused into its kernel sums on
+    /// AVX2, from single-precision gradients) against the pressure pass
+    /// applying the same stiffness over the finished lists afterwards.
+    #[test]
+    fn fused_warm_start_matches_the_pressure_pass() {
+        let mut rnd = lcg(2024);
+        let x: Vec<Vec3> = (0..6000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();
+        let wall: Vec<Vec3> = (0..2000).map(|_| Vec3::new(rnd(), rnd(), 0.02)).collect();
+        let h = 0.08;
+        let (xs, mut chunks, mut local, boundary) = built(&x, wall, 1e-4, h);
+        let n = xs.len();
+        let k: Vec<f32> = (0..n).map(|_| rnd() * 10.0).collect();
+        let v0: Vec<Vec3> = (0..n)
+            .map(|_| Vec3::new(rnd(), rnd(), rnd()) - 0.5)
+            .collect();
+        let dt = 0.002;
+        // Reference: the lists as built, then the pressure pass.
+        let mut want = v0.clone();
+        super::super::pressure::apply_pressure(&chunks, &local, &k, &mut want, dt, None);
+        // The build again, with the warm start fused.
+        let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
+        let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
+        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
+        let mut around = Around::default();
+        around.update(&grid, &cells, &boundary);
+        let mut got = v0.clone();
+        build_lists(
+            &around,
+            &cells,
+            &xs,
+            &Soa::new(&xs),
+            &boundary,
+            &CubicSpline::new(h),
+            h * h * h / 8.0,
+            &mut chunks,
+            &mut local,
+            Some(WarmStart {
+                k: &k,
+                v: &mut got,
+                dt,
+            }),
+        );
+        let (mut worst, mut moved) = (0.0f32, 0.0f32);
+        for ch in &chunks {
+            for i in ch.begin..ch.end {
+                let p = ch.of(i);
+                // Σ |terms| · dt: the scale of the rounding of each term.
+                let mut scale = local[i].grad_b.abs().max_element() * 2.0 * k[i];
+                for m in 0..p.len() {
+                    let (j, g) = p.get(m);
+                    scale += (g * (k[i] + k[j])).abs().max_element();
+                }
+                let off = (got[i] - want[i]).abs().max_element() / (scale * dt).max(1e-30);
+                worst = worst.max(off);
+                moved = moved.max((got[i] - v0[i]).abs().max_element());
+            }
+        }
+        assert!(
+            moved > 1e-3,
+            "the warm start changed v by at most {moved} m/s"
+        );
+        // Half-precision gradients in the pass: each term rounds by up to 2⁻¹¹.
+        assert!(
+            worst < 1e-3,
+            "fused warm start off by {worst} of its terms' scale"
         );
     }
 

@@ -17,13 +17,15 @@ use super::neighbors::Pairs;
 pub use crate::isa::{Isa, isa};
 
 /// Candidates within the support radius of one particle, compacted as
-/// struct of arrays: offsets d = x_i − x_j (their indices go straight to
-/// the neighbour list). Buffers keep 16 slots of slack for full-width stores.
+/// struct of arrays: offsets d = x_i − x_j and their indices (which also
+/// go straight to the neighbour list; the AVX2 kernel sums read them for
+/// the warm start). Buffers keep 16 slots of slack for full-width stores.
 #[derive(Default)]
 pub struct Hits {
     pub dx: Vec<f32>,
     pub dy: Vec<f32>,
     pub dz: Vec<f32>,
+    pub id: Vec<u32>,
 }
 
 impl Hits {
@@ -34,6 +36,9 @@ impl Hits {
             if v.len() < n {
                 v.resize(n, 0.0);
             }
+        }
+        if self.id.len() < n {
+            self.id.resize(n, 0);
         }
     }
 }
@@ -123,17 +128,21 @@ pub trait Lanes {
         idx: &mut Vec<u32>,
     ) -> usize;
 
-    /// Kernel sums over the first `m` hits: (Σ V W, Σ V ∇W, Σ |V ∇W|²),
-    /// and if `STORE` each hit's V ∇W_ij and c_ij appended to `out`.
+    /// Kernel sums over the first `m` hits: (Σ V W, Σ V ∇W, Σ |V ∇W|²,
+    /// and with `warm` = (k, k_i) perhaps Σ (k_i + k_j) V ∇W: `None` where
+    /// this set leaves the warm start to `pressure_sum` over the finished
+    /// list), and if `STORE` each hit's V ∇W_ij and c_ij appended to `out`.
     ///
     /// # Safety
-    /// `hits` must hold `m + 16` slots; `out` is `Some` if `STORE`.
+    /// `hits` must hold `m + 16` slots; `out` is `Some` if `STORE`; with
+    /// `warm`, the hits' indices lie inside its k.
     unsafe fn kernel_sums<const STORE: bool>(
         hits: &Hits,
         m: usize,
         c: SplineConsts,
         out: Option<[&mut Vec<f16>; 4]>,
-    ) -> (f32, Vec3, f32);
+        warm: Option<(&[f32], f32)>,
+    ) -> (f32, Vec3, f32, Option<Vec3>);
 
     /// Σ_j (v_i − v_j)·V_j ∇W_ij over one particle's list, 1/s.
     ///
@@ -208,7 +217,8 @@ impl Lanes for Scalar {
         _: usize,
         _: SplineConsts,
         _: Option<[&mut Vec<f16>; 4]>,
-    ) -> (f32, Vec3, f32) {
+        _: Option<(&[f32], f32)>,
+    ) -> (f32, Vec3, f32, Option<Vec3>) {
         unreachable!("the scalar list build sums on its own")
     }
     #[inline(always)]
@@ -290,9 +300,10 @@ macro_rules! forward_lanes {
                 m: usize,
                 c: SplineConsts,
                 out: Option<[&mut Vec<f16>; 4]>,
-            ) -> (f32, Vec3, f32) {
+                warm: Option<(&[f32], f32)>,
+            ) -> (f32, Vec3, f32, Option<Vec3>) {
                 // SAFETY: forwarded from the caller.
-                unsafe { $m::kernel_sums::<STORE>(hits, m, c, out) }
+                unsafe { $m::kernel_sums::<STORE>(hits, m, c, out, warm) }
             }
             #[inline(always)]
             unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
@@ -750,7 +761,9 @@ mod x86 {
     /// (cubic spline of `kernel::CubicSpline`, evaluated branch-free) and,
     /// if `STORE`, appends each hit's V ∇W_ij and c_ij to the lists `out`
     /// (half precision, over their padding; see `Chunk`). One instance per
-    /// use, so each has one call site and inlines.
+    /// use, so each has one call site and inlines. Declines the warm start
+    /// (`None`: the list build sums it over the finished list; the AVX2
+    /// loop fuses it).
     ///
     /// # Safety
     /// The CPU must support AVX-512F and POPCNT; `hits` must hold `m + 16` slots;
@@ -762,7 +775,8 @@ mod x86 {
         m: usize,
         c: SplineConsts,
         mut out: Option<[&mut Vec<f16>; 4]>,
-    ) -> (f32, Vec3, f32) {
+        _warm: Option<(&[f32], f32)>,
+    ) -> (f32, Vec3, f32, Option<Vec3>) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
         assert_eq!(out.is_some(), STORE);
         let store = STORE;
@@ -877,7 +891,7 @@ mod x86 {
         }
         let z = _mm512_setzero_ps();
         let [w, gx, gy, gz, sq, ..] = hsum8([w_acc, gx_acc, gy_acc, gz_acc, sq_acc, z, z, z]);
-        (c.kv * w, Vec3::new(gx, gy, gz), sq)
+        (c.kv * w, Vec3::new(gx, gy, gz), sq, None)
     }
 
     /// Gathers the `Vec3`s at `idx3` (indices already × 3) as three vectors
@@ -1265,7 +1279,7 @@ mod avx2 {
         let n = xs.len();
         assert!(ys.len() == n && zs.len() == n && ids.len() == n);
         assert!(hits.dx.len() >= n + 16);
-        assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16);
+        assert!(hits.dy.len() >= n + 16 && hits.dz.len() >= n + 16 && hits.id.len() >= n + 16);
         let (io, io16, vbase) = match &mut idx_out {
             IndexOut::Wide(o) => {
                 o.reserve(n + 16);
@@ -1325,6 +1339,7 @@ mod avx2 {
                     _mm256_permutevar8x32_ps(dz, perm),
                 );
                 let ids = _mm256_permutevar8x32_epi32(id, perm);
+                _mm256_storeu_si256(hits.id.as_mut_ptr().add(m) as *mut __m256i, ids);
                 if !io.is_null() {
                     _mm256_storeu_si256(io.add(m) as *mut __m256i, ids);
                 }
@@ -1343,6 +1358,15 @@ mod avx2 {
             }
             k += 8;
         }
+        // Indices 0 after the hits: the warm start's loads in `kernel_sums`
+        // read up to 7 past them.
+        // SAFETY: 8 slots from m ≤ n, inside the n + 16.
+        unsafe {
+            _mm256_storeu_si256(
+                hits.id.as_mut_ptr().add(m) as *mut __m256i,
+                _mm256_setzero_si256(),
+            )
+        };
         match idx_out {
             // SAFETY: m ≤ n indices were written into the reserved capacity.
             IndexOut::Wide(o) => unsafe { o.set_len(o.len() + m) },
@@ -1510,11 +1534,19 @@ mod avx2 {
         total
     }
 
-    /// AVX2 `kernel_sums` (see the AVX-512 one).
+    /// AVX2 `kernel_sums` (see the AVX-512 one), with the warm start's
+    /// Σ (k_i + k_j) V ∇W_ij if `warm` = (k, k_i): from the gradients in
+    /// single precision as they are found, k_j loaded at the hits' indices
+    /// (`Hits::id`, written by [`select`]), instead of summed over the
+    /// finished list (its half-precision gradients read back, its indices
+    /// decoded): the list build with the warm start took 6.06 ms that way,
+    /// 5.89 ms so (5.43 without warm start; dam break at step 250, two
+    /// threads, the least of 200 alternated runs; gathering k_j: 6.13).
     ///
     /// # Safety
     /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `hits` must hold
-    /// `m + 16` slots; `out` is `Some` if `STORE`.
+    /// `m + 16` slots; `out` is `Some` if `STORE`; with `warm`, the first
+    /// `m` hit indices lie inside its k.
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c,popcnt")]
     pub unsafe fn kernel_sums<const STORE: bool>(
@@ -1522,8 +1554,12 @@ mod avx2 {
         m: usize,
         c: SplineConsts,
         mut out: Option<[&mut Vec<f16>; 4]>,
-    ) -> (f32, Vec3, f32) {
+        warm: Option<(&[f32], f32)>,
+    ) -> (f32, Vec3, f32, Option<Vec3>) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
+        assert!(warm.is_none() || hits.id.len() >= m + 16);
+        let (kw, vki) = warm.map_or((std::ptr::null(), 0.0), |(k, ki)| (k.as_ptr(), ki));
+        let vki = _mm256_set1_ps(vki);
         assert_eq!(out.is_some(), STORE);
         // Written over the padding at the end of the lists (see `Chunk::PAD`).
         let end = |o: &mut Vec<f16>| {
@@ -1543,10 +1579,12 @@ mod avx2 {
         let zero = _mm256_setzero_ps();
         let (mut w_acc, mut gx_acc, mut gy_acc, mut gz_acc, mut sq_acc) =
             (zero, zero, zero, zero, zero);
+        let (mut px_acc, mut py_acc, mut pz_acc) = (zero, zero, zero);
         let mut k = 0;
         while k < m {
             let lanes = _mm256_castsi256_ps(tail(m - k));
-            // SAFETY: masked loads of lanes k..m, full stores inside the m + 32 reserved.
+            // SAFETY: masked loads of lanes k..m, full stores inside the m + 32 reserved;
+            // the gather reads k at the indices of lanes k..m, inside it as promised.
             unsafe {
                 let li = _mm256_castps_si256(lanes);
                 let dx = _mm256_maskload_ps(hits.dx.as_ptr().add(k), li);
@@ -1598,6 +1636,19 @@ mod avx2 {
                 gy_acc = _mm256_add_ps(gy_acc, gy);
                 gz_acc = _mm256_add_ps(gz_acc, gz);
                 sq_acc = _mm256_add_ps(sq_acc, sq3(gx, gy, gz));
+                if !kw.is_null() {
+                    // k_j by scalar loads (faster than a gather here, see
+                    // `scalars`), at the hits' indices; lanes past m read
+                    // indices of candidates or the zeros `select` leaves
+                    // after its hits (their g is 0).
+                    let js: [usize; 8] =
+                        std::array::from_fn(|l| *hits.id.as_ptr().add(k + l) as usize);
+                    let kj = scalars_at(kw, &js);
+                    let s = _mm256_add_ps(vki, kj);
+                    px_acc = _mm256_add_ps(px_acc, _mm256_mul_ps(gx, s));
+                    py_acc = _mm256_add_ps(py_acc, _mm256_mul_ps(gy, s));
+                    pz_acc = _mm256_add_ps(pz_acc, _mm256_mul_ps(gz, s));
+                }
             }
             k += 8;
         }
@@ -1614,9 +1665,11 @@ mod avx2 {
                 }
             }
         }
-        let [w, gx, gy, gz, sq, ..] =
-            hsum8([w_acc, gx_acc, gy_acc, gz_acc, sq_acc, zero, zero, zero]);
-        (c.kv * w, Vec3::new(gx, gy, gz), sq)
+        let [w, gx, gy, gz, sq, px, py, pz] = hsum8([
+            w_acc, gx_acc, gy_acc, gz_acc, sq_acc, px_acc, py_acc, pz_acc,
+        ]);
+        let warm_sum = (!kw.is_null()).then_some(Vec3::new(px, py, pz));
+        (c.kv * w, Vec3::new(gx, gy, gz), sq, warm_sum)
     }
 
     /// Gathers the `Vec3`s at `idx3` (indices already × 3) as three vectors
@@ -1703,7 +1756,16 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c,popcnt")]
     unsafe fn scalars(kk: &[f32], j: &[usize; 8]) -> __m256 {
-        let p = kk.as_ptr();
+        // SAFETY: as the caller promises.
+        unsafe { scalars_at(kk.as_ptr(), j) }
+    }
+
+    /// `*p.add(j)` at the eight indices `j` (see [`scalars`]).
+    ///
+    /// # Safety
+    /// AVX as the caller runs; every `p.add(j)` is readable.
+    #[inline(always)]
+    unsafe fn scalars_at(p: *const f32, j: &[usize; 8]) -> __m256 {
         // SAFETY: as the caller promises.
         unsafe {
             _mm256_setr_ps(

@@ -1257,13 +1257,13 @@ mod avx2 {
         )
     }
 
-    /// AVX2 `select` (see `Lanes::select`).
+    /// AVX2 `select` (see `Lanes::select`). Not a `target_feature` function,
+    /// so that it always inlines into the list build (see [`density_rate`]).
     ///
     /// # Safety
-    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `hits` must hold
-    /// `xs.len() + 16` slots.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`), run inside a function
+    /// compiled for them; `hits` must hold `xs.len() + 16` slots.
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn select(
         xs: &[f32],
@@ -1297,67 +1297,88 @@ mod avx2 {
             }
             IndexOut::None => (std::ptr::null_mut(), std::ptr::null_mut(), 0),
         };
-        let vbase = _mm256_set1_epi32(vbase as i32);
-        let (px, py, pz) = (
-            _mm256_set1_ps(p.x),
-            _mm256_set1_ps(p.y),
-            _mm256_set1_ps(p.z),
-        );
-        let (vh2, vown) = (_mm256_set1_ps(h2), _mm256_set1_epi32(own as i32));
+        // SAFETY: AVX as the caller runs.
+        let (vbase, px, py, pz, vh2, vown) = unsafe {
+            (
+                _mm256_set1_epi32(vbase as i32),
+                _mm256_set1_ps(p.x),
+                _mm256_set1_ps(p.y),
+                _mm256_set1_ps(p.z),
+                _mm256_set1_ps(h2),
+                _mm256_set1_epi32(own as i32),
+            )
+        };
         let mut m = 0usize;
-        let mut k = 0usize;
-        while k < n {
-            let lanes = tail(n - k);
-            // SAFETY: masked loads read only lanes k..n, inside the slices;
-            // the stores write 8 lanes at m ≤ k, inside the n + 16 slots
-            // (indices: the n + 16, resp. n + 32, reserved).
-            unsafe {
-                let x = _mm256_maskload_ps(xs.as_ptr().add(k), lanes);
-                let y = _mm256_maskload_ps(ys.as_ptr().add(k), lanes);
-                let z = _mm256_maskload_ps(zs.as_ptr().add(k), lanes);
-                let id = _mm256_maskload_epi32(ids.as_ptr().add(k) as *const i32, lanes);
-                let (dx, dy, dz) = (
-                    _mm256_sub_ps(px, x),
-                    _mm256_sub_ps(py, y),
-                    _mm256_sub_ps(pz, z),
-                );
-                let near = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(sq3(dx, dy, dz), vh2));
-                let own = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(id, vown)));
-                let live = _mm256_movemask_ps(_mm256_castsi256_ps(lanes));
-                let bits = (near & !own & live) as u32;
-                let perm = compaction(bits);
-                _mm256_storeu_ps(
-                    hits.dx.as_mut_ptr().add(m),
-                    _mm256_permutevar8x32_ps(dx, perm),
-                );
-                _mm256_storeu_ps(
-                    hits.dy.as_mut_ptr().add(m),
-                    _mm256_permutevar8x32_ps(dy, perm),
-                );
-                _mm256_storeu_ps(
-                    hits.dz.as_mut_ptr().add(m),
-                    _mm256_permutevar8x32_ps(dz, perm),
-                );
-                let ids = _mm256_permutevar8x32_epi32(id, perm);
-                _mm256_storeu_si256(hits.id.as_mut_ptr().add(m) as *mut __m256i, ids);
-                if !io.is_null() {
-                    _mm256_storeu_si256(io.add(m) as *mut __m256i, ids);
-                }
-                if !io16.is_null() {
-                    // Offsets below 2¹⁶ in the hit lanes (the chunk is narrow):
-                    // the unsigned saturation keeps them; lanes past the hits
-                    // are overwritten (or are the padding restored below).
-                    let rel = _mm256_sub_epi32(ids, vbase);
-                    let packed = _mm_packus_epi32(
-                        _mm256_castsi256_si128(rel),
-                        _mm256_extracti128_si256::<1>(rel),
+        // One block of 8 candidates from k: whole (`lanes` None: plain
+        // loads, no lane mask; all but the last block) or the last, partial one.
+        blocks(
+            n,
+            #[inline(always)]
+            |k, mask| {
+                // SAFETY: AVX as the caller runs.
+                let lanes = mask.map(|l| unsafe { _mm256_castps_si256(l) });
+                // SAFETY: whole blocks read lanes k..k + 8 ≤ n, masked ones only
+                // lanes k..n, inside the slices; the stores write 8 lanes at
+                // m ≤ k, inside the n + 16 slots (indices: the n + 16, resp.
+                // n + 32, reserved).
+                unsafe {
+                    let (x, y, z, id) = match lanes {
+                        None => (
+                            _mm256_loadu_ps(xs.as_ptr().add(k)),
+                            _mm256_loadu_ps(ys.as_ptr().add(k)),
+                            _mm256_loadu_ps(zs.as_ptr().add(k)),
+                            _mm256_loadu_si256(ids.as_ptr().add(k) as *const __m256i),
+                        ),
+                        Some(l) => (
+                            _mm256_maskload_ps(xs.as_ptr().add(k), l),
+                            _mm256_maskload_ps(ys.as_ptr().add(k), l),
+                            _mm256_maskload_ps(zs.as_ptr().add(k), l),
+                            _mm256_maskload_epi32(ids.as_ptr().add(k) as *const i32, l),
+                        ),
+                    };
+                    let (dx, dy, dz) = (
+                        _mm256_sub_ps(px, x),
+                        _mm256_sub_ps(py, y),
+                        _mm256_sub_ps(pz, z),
                     );
-                    _mm_storeu_si128(io16.add(m) as *mut __m128i, packed);
+                    let near =
+                        _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(sq3(dx, dy, dz), vh2));
+                    let own = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(id, vown)));
+                    let live = lanes.map_or(0xff, |l| _mm256_movemask_ps(_mm256_castsi256_ps(l)));
+                    let bits = (near & !own & live) as u32;
+                    let perm = compaction(bits);
+                    _mm256_storeu_ps(
+                        hits.dx.as_mut_ptr().add(m),
+                        _mm256_permutevar8x32_ps(dx, perm),
+                    );
+                    _mm256_storeu_ps(
+                        hits.dy.as_mut_ptr().add(m),
+                        _mm256_permutevar8x32_ps(dy, perm),
+                    );
+                    _mm256_storeu_ps(
+                        hits.dz.as_mut_ptr().add(m),
+                        _mm256_permutevar8x32_ps(dz, perm),
+                    );
+                    let ids = _mm256_permutevar8x32_epi32(id, perm);
+                    _mm256_storeu_si256(hits.id.as_mut_ptr().add(m) as *mut __m256i, ids);
+                    if !io.is_null() {
+                        _mm256_storeu_si256(io.add(m) as *mut __m256i, ids);
+                    }
+                    if !io16.is_null() {
+                        // Offsets below 2¹⁶ in the hit lanes (the chunk is narrow):
+                        // the unsigned saturation keeps them; lanes past the hits
+                        // are overwritten (or are the padding restored below).
+                        let rel = _mm256_sub_epi32(ids, vbase);
+                        let packed = _mm_packus_epi32(
+                            _mm256_castsi256_si128(rel),
+                            _mm256_extracti128_si256::<1>(rel),
+                        );
+                        _mm_storeu_si128(io16.add(m) as *mut __m128i, packed);
+                    }
+                    m += bits.count_ones() as usize;
                 }
-                m += bits.count_ones() as usize;
-            }
-            k += 8;
-        }
+            },
+        );
         // Indices 0 after the hits: the warm start's loads in `kernel_sums`
         // read up to 7 past them.
         // SAFETY: 8 slots from m ≤ n, inside the n + 16.
@@ -1539,9 +1560,10 @@ mod avx2 {
     /// single precision as they are found, k_j loaded at the hits' indices
     /// (`Hits::id`, written by [`select`]), instead of summed over the
     /// finished list (its half-precision gradients read back, its indices
-    /// decoded): the list build with the warm start took 6.06 ms that way,
-    /// 5.89 ms so (5.43 without warm start; dam break at step 250, two
-    /// threads, the least of 200 alternated runs; gathering k_j: 6.13).
+    /// decoded): the list build with the warm start took 5.88 ms that way,
+    /// 5.72 ms so (5.30 without warm start; dam break at step 250, two
+    /// threads, the least of 400 alternated runs; gathering k_j instead
+    /// was slower, 6.13 against 5.89).
     ///
     /// # Safety
     /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); `hits` must hold
@@ -1558,7 +1580,10 @@ mod avx2 {
     ) -> (f32, Vec3, f32, Option<Vec3>) {
         assert!(hits.dx.len() >= m + 16 && hits.dy.len() >= m + 16 && hits.dz.len() >= m + 16);
         assert!(warm.is_none() || hits.id.len() >= m + 16);
-        let (kw, vki) = warm.map_or((std::ptr::null(), 0.0), |(k, ki)| (k.as_ptr(), ki));
+        let (kw, vki) = match warm {
+            Some((k, ki)) => (k.as_ptr(), ki),
+            None => (std::ptr::null(), 0.0),
+        };
         let vki = _mm256_set1_ps(vki);
         assert_eq!(out.is_some(), STORE);
         // Written over the padding at the end of the lists (see `Chunk::PAD`).

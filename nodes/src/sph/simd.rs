@@ -1816,8 +1816,17 @@ mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c,popcnt")]
     unsafe fn rows3(v: &[Vec3], j: &[usize; 8]) -> (__m256, __m256, __m256) {
-        let p = v.as_ptr() as *const f32;
-        // SAFETY: 16 bytes from element j end inside element j + 1, in `v`.
+        // SAFETY: as the caller promises.
+        unsafe { rows3_at(v.as_ptr() as *const f32, j) }
+    }
+
+    /// [`rows3`] of the `Vec3`s at `p` (as floats).
+    ///
+    /// # Safety
+    /// AVX as the caller runs; every 16 bytes from `p.add(3 * j)` are readable.
+    #[inline(always)]
+    unsafe fn rows3_at(p: *const f32, j: &[usize; 8]) -> (__m256, __m256, __m256) {
+        // SAFETY: as the caller promises.
         unsafe {
             let row = |l: usize| _mm_loadu_ps(p.add(3 * j[l]));
             // Row l in 128-bit half 0, row l + 4 in half 1.
@@ -1954,6 +1963,58 @@ mod avx2 {
         }
     }
 
+    /// A list's neighbour indices as the row passes read them, 8 at a time
+    /// from `k` (lanes past the list as [`indices`] has them), relative to
+    /// a base that [`by_index`] folds into the arrays' pointers: no
+    /// addition per index, and the index kind is matched once per list,
+    /// not per block.
+    trait Idx: Copy {
+        /// # Safety
+        /// As [`indices`].
+        unsafe fn at(self, k: usize) -> [usize; 8];
+    }
+
+    /// A narrow list's 16-bit offsets (from its chunk's base).
+    #[derive(Clone, Copy)]
+    struct Rel(*const u16);
+
+    impl Idx for Rel {
+        #[inline(always)]
+        unsafe fn at(self, k: usize) -> [usize; 8] {
+            // SAFETY: the list's padding runs 8 entries past k (see `indices`).
+            std::array::from_fn(|l| unsafe { *self.0.add(k + l) } as usize)
+        }
+    }
+
+    /// A wide list's indices and its last position.
+    #[derive(Clone, Copy)]
+    struct Whole(*const u32, usize);
+
+    impl Idx for Whole {
+        #[inline(always)]
+        unsafe fn at(self, k: usize) -> [usize; 8] {
+            // SAFETY: positions up to the last, inside the list.
+            std::array::from_fn(|l| unsafe { *self.0.add((k + l).min(self.1)) } as usize)
+        }
+    }
+
+    /// Runs `$body` with `$idx` the list's index reader ([`Idx`]) and
+    /// `$base` the index its entries count from, once per index kind.
+    macro_rules! by_index {
+        ($p:expr, |$idx:ident, $base:ident| $body:expr) => {
+            match $p.idx {
+                Index::Narrow { rel, base, .. } => {
+                    let ($idx, $base) = (Rel(rel.as_ptr()), base as usize);
+                    $body
+                }
+                Index::Wide(w) => {
+                    let ($idx, $base) = (Whole(w.as_ptr(), w.len().saturating_sub(1)), 0usize);
+                    $body
+                }
+            }
+        };
+    }
+
     /// [`density_rate`] with the neighbour velocities read as rows
     /// (`p.hi < v.len()`), whole blocks unmasked (see [`blocks`]).
     ///
@@ -1974,16 +2035,19 @@ mod avx2 {
                 _mm256_set1_ps(vi.z),
             );
             let mut acc = _mm256_setzero_ps();
-            blocks(
-                n,
-                #[inline(always)]
-                |k, mask| {
-                    let (ux, uy, uz) = rows3(v, &indices(&p, k));
-                    let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
-                    let d = rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz);
-                    acc = _mm256_add_ps(acc, keep(d, mask));
-                },
-            );
+            by_index!(p, |idx, base| {
+                let vb = (v.as_ptr() as *const f32).add(3 * base);
+                blocks(
+                    n,
+                    #[inline(always)]
+                    |k, mask| {
+                        let (ux, uy, uz) = rows3_at(vb, &idx.at(k));
+                        let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
+                        let d = rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz);
+                        acc = _mm256_add_ps(acc, keep(d, mask));
+                    },
+                )
+            });
             hsum(acc)
         }
     }
@@ -2045,17 +2109,20 @@ mod avx2 {
             let vki = _mm256_set1_ps(ki);
             let z = _mm256_setzero_ps();
             let (mut ax, mut ay, mut az) = (z, z, z);
-            blocks(
-                n,
-                #[inline(always)]
-                |k, mask| {
-                    let kj = scalars(kk, &indices(&p, k));
-                    let s = keep(_mm256_add_ps(vki, kj), mask);
-                    ax = _mm256_add_ps(ax, _mm256_mul_ps(half8(p.gx, k), s));
-                    ay = _mm256_add_ps(ay, _mm256_mul_ps(half8(p.gy, k), s));
-                    az = _mm256_add_ps(az, _mm256_mul_ps(half8(p.gz, k), s));
-                },
-            );
+            by_index!(p, |idx, base| {
+                let kb = kk.as_ptr().add(base);
+                blocks(
+                    n,
+                    #[inline(always)]
+                    |k, mask| {
+                        let kj = scalars_at(kb, &idx.at(k));
+                        let s = keep(_mm256_add_ps(vki, kj), mask);
+                        ax = _mm256_add_ps(ax, _mm256_mul_ps(half8(p.gx, k), s));
+                        ay = _mm256_add_ps(ay, _mm256_mul_ps(half8(p.gy, k), s));
+                        az = _mm256_add_ps(az, _mm256_mul_ps(half8(p.gz, k), s));
+                    },
+                )
+            });
             let [x, y, z, ..] = hsum8([ax, ay, az, z, z, z, z, z]);
             Vec3::new(x, y, z)
         }
@@ -2178,28 +2245,33 @@ mod avx2 {
             let (mut ax, mut ay, mut az) = (z, z, z);
             let (mut px, mut py, mut pz) = (z, z, z);
             let mut rate = z;
-            blocks(
-                n,
-                #[inline(always)]
-                |k, mask| {
-                    let js = indices(&p, k);
-                    let (ux, uy, uz) = rows3(v, &js);
-                    let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
-                    let c = half8(p.cv, k);
-                    let vg = keep(rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz), mask);
-                    rate = _mm256_add_ps(rate, vg);
-                    let f = _mm256_mul_ps(vg, c);
-                    ax = _mm256_add_ps(ax, _mm256_mul_ps(gx, f));
-                    ay = _mm256_add_ps(ay, _mm256_mul_ps(gy, f));
-                    az = _mm256_add_ps(az, _mm256_mul_ps(gz, f));
-                    if warm {
-                        let s = keep(_mm256_add_ps(vki, scalars(kk, &js)), mask);
-                        px = _mm256_add_ps(px, _mm256_mul_ps(gx, s));
-                        py = _mm256_add_ps(py, _mm256_mul_ps(gy, s));
-                        pz = _mm256_add_ps(pz, _mm256_mul_ps(gz, s));
-                    }
-                },
-            );
+            by_index!(p, |idx, base| {
+                let vb = (v.as_ptr() as *const f32).add(3 * base);
+                // Not dereferenced unless `warm` (then `kk` covers the list).
+                let kb = kk.as_ptr().wrapping_add(base);
+                blocks(
+                    n,
+                    #[inline(always)]
+                    |k, mask| {
+                        let js = idx.at(k);
+                        let (ux, uy, uz) = rows3_at(vb, &js);
+                        let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
+                        let c = half8(p.cv, k);
+                        let vg = keep(rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz), mask);
+                        rate = _mm256_add_ps(rate, vg);
+                        let f = _mm256_mul_ps(vg, c);
+                        ax = _mm256_add_ps(ax, _mm256_mul_ps(gx, f));
+                        ay = _mm256_add_ps(ay, _mm256_mul_ps(gy, f));
+                        az = _mm256_add_ps(az, _mm256_mul_ps(gz, f));
+                        if warm {
+                            let s = keep(_mm256_add_ps(vki, scalars_at(kb, &js)), mask);
+                            px = _mm256_add_ps(px, _mm256_mul_ps(gx, s));
+                            py = _mm256_add_ps(py, _mm256_mul_ps(gy, s));
+                            pz = _mm256_add_ps(pz, _mm256_mul_ps(gz, s));
+                        }
+                    },
+                )
+            });
             let [ax, ay, az, px, py, pz, rate, _] = hsum8([ax, ay, az, px, py, pz, rate, z]);
             (Vec3::new(ax, ay, az), Vec3::new(px, py, pz), rate)
         }

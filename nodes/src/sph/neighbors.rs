@@ -1180,6 +1180,18 @@ mod tests {
         wall_volume: f32,
         h: f32,
     ) -> (Vec<Vec3>, Vec<Chunk>, Vec<Local>, BoundarySet) {
+        built_warm(x, wall, wall_volume, h, None)
+    }
+
+    /// [`built`], applying the warm start `warm` as the lists are built
+    /// (its k and v index the sorted order).
+    fn built_warm(
+        x: &[Vec3],
+        wall: Vec<Vec3>,
+        wall_volume: f32,
+        h: f32,
+        warm: Option<WarmStart<'_>>,
+    ) -> (Vec<Vec3>, Vec<Chunk>, Vec<Local>, BoundarySet) {
         let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
         let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
         sort_by_cell(&grid, x, &mut keys, &mut cells, &mut perm);
@@ -1201,7 +1213,7 @@ mod tests {
             h * h * h / 8.0,
             &mut chunks,
             &mut local,
-            None,
+            warm,
         );
         (xs, chunks, local, boundary)
     }
@@ -1371,7 +1383,7 @@ mod tests {
         let x: Vec<Vec3> = (0..6000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();
         let wall: Vec<Vec3> = (0..2000).map(|_| Vec3::new(rnd(), rnd(), 0.02)).collect();
         let h = 0.08;
-        let (xs, mut chunks, mut local, boundary) = built(&x, wall, 1e-4, h);
+        let (xs, chunks, local, _) = built(&x, wall.clone(), 1e-4, h);
         let n = xs.len();
         let k: Vec<f32> = (0..n).map(|_| rnd() * 10.0).collect();
         let v0: Vec<Vec3> = (0..n)
@@ -1381,29 +1393,16 @@ mod tests {
         // Reference: the lists as built, then the pressure pass.
         let mut want = v0.clone();
         super::super::pressure::apply_pressure(&chunks, &local, &k, &mut want, dt, None);
-        // The build again, with the warm start fused.
-        let grid = Grid::new(DVec3::ZERO, DVec3::ONE, h as f64);
-        let (mut keys, mut cells, mut perm) = (Vec::new(), CellIndex::default(), Vec::new());
-        sort_by_cell(&grid, &x, &mut keys, &mut cells, &mut perm);
-        let mut around = Around::default();
-        around.update(&grid, &cells, &boundary);
+        // The build again (the same sorted order), with the warm start fused.
         let mut got = v0.clone();
-        build_lists(
-            &around,
-            &cells,
-            &xs,
-            &Soa::new(&xs),
-            &boundary,
-            &CubicSpline::new(h),
-            h * h * h / 8.0,
-            &mut chunks,
-            &mut local,
-            Some(WarmStart {
-                k: &k,
-                v: &mut got,
-                dt,
-            }),
-        );
+        let warm = WarmStart {
+            k: &k,
+            v: &mut got,
+            dt,
+        };
+        let (xs2, chunks2, _, _) = built_warm(&x, wall, 1e-4, h, Some(warm));
+        assert_eq!(xs2, xs);
+        assert_eq!(chunks2.len(), chunks.len());
         let (mut worst, mut moved) = (0.0f32, 0.0f32);
         for ch in &chunks {
             for i in ch.begin..ch.end {

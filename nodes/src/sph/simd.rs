@@ -1746,223 +1746,6 @@ mod avx2 {
         }
     }
 
-    /// The list's indices `k..k + 8` (k < its length). Lanes past the list
-    /// hold an index that is valid all the same: in a narrow list the
-    /// entries after it (the next particle's list or the zero padding, i.e.
-    /// `base`: all in the chunk's candidate range, below `Pairs::hi`), in a
-    /// wide one its last entry. Scalar loads: the loads below need them as
-    /// integers, not as a vector.
-    ///
-    /// # Safety
-    /// A narrow list runs 8 entries past `k` (its padding, see `Pairs::padded`).
-    #[inline(always)]
-    unsafe fn indices(p: &Pairs<'_>, k: usize) -> [usize; 8] {
-        // SAFETY: as the caller promises; a wide list is not empty since k < len.
-        unsafe {
-            match p.idx {
-                Index::Narrow { rel, base, .. } => {
-                    debug_assert!(k + 8 <= rel.len());
-                    let r = rel.as_ptr().add(k);
-                    std::array::from_fn(|l| base as usize + *r.add(l) as usize)
-                }
-                Index::Wide(w) => {
-                    let last = w.len() - 1;
-                    std::array::from_fn(|l| *w.get_unchecked((k + l).min(last)) as usize)
-                }
-            }
-        }
-    }
-
-    /// `kk` at the eight indices `j`, by scalar loads (on Zen 3 faster than
-    /// a gather: 5.7 against 9.2 cycles per block, measured).
-    ///
-    /// # Safety
-    /// Every `j` lies inside `kk`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
-    unsafe fn scalars(kk: &[f32], j: &[usize; 8]) -> __m256 {
-        // SAFETY: as the caller promises.
-        unsafe { scalars_at(kk.as_ptr(), j) }
-    }
-
-    /// `*p.add(j)` at the eight indices `j` (see [`scalars`]).
-    ///
-    /// # Safety
-    /// AVX as the caller runs; every `p.add(j)` is readable.
-    #[inline(always)]
-    unsafe fn scalars_at(p: *const f32, j: &[usize; 8]) -> __m256 {
-        // SAFETY: as the caller promises.
-        unsafe {
-            _mm256_setr_ps(
-                *p.add(j[0]),
-                *p.add(j[1]),
-                *p.add(j[2]),
-                *p.add(j[3]),
-                *p.add(j[4]),
-                *p.add(j[5]),
-                *p.add(j[6]),
-                *p.add(j[7]),
-            )
-        }
-    }
-
-    /// The `Vec3`s at the eight indices `j` as three vectors of components,
-    /// each read as one 16-byte row (its x, y, z and the next element's x)
-    /// and transposed: on Zen 3 8.5 against 21.5 cycles per block for the
-    /// gathers of [`gather3`] (measured).
-    ///
-    /// # Safety
-    /// Every `j + 1` lies inside `v` (so the row's fourth float does).
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
-    unsafe fn rows3(v: &[Vec3], j: &[usize; 8]) -> (__m256, __m256, __m256) {
-        // SAFETY: as the caller promises.
-        unsafe { rows3_at(v.as_ptr() as *const f32, j) }
-    }
-
-    /// [`rows3`] of the `Vec3`s at `p` (as floats).
-    ///
-    /// # Safety
-    /// AVX as the caller runs; every 16 bytes from `p.add(3 * j)` are readable.
-    #[inline(always)]
-    unsafe fn rows3_at(p: *const f32, j: &[usize; 8]) -> (__m256, __m256, __m256) {
-        // SAFETY: as the caller promises.
-        unsafe {
-            let row = |l: usize| _mm_loadu_ps(p.add(3 * j[l]));
-            // Row l in 128-bit half 0, row l + 4 in half 1.
-            let r0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(0)), row(4));
-            let r1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(1)), row(5));
-            let r2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(2)), row(6));
-            let r3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(3)), row(7));
-            // x0 x1 y0 y1 | x4 x5 y4 y5, z0 z1 _ _ | z4 z5 _ _, and rows 2, 3 (6, 7) alike.
-            let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(r0, r1));
-            let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(r0, r1));
-            let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(r2, r3));
-            let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(r2, r3));
-            (
-                _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2)),
-                _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2)),
-                _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3)),
-            )
-        }
-    }
-
-    /// The velocities of neighbours `k..k + 8` (indices `js`) as components,
-    /// lanes outside `lanes` zero: read as rows if `ROWS`, else gathered.
-    ///
-    /// # Safety
-    /// As [`rows3`] for `js` if `ROWS` (`p.hi < v.len()` ensures it), else
-    /// as [`gather3`]; the list as [`load_index`] needs.
-    #[inline]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
-    unsafe fn neighbours3<const ROWS: bool>(
-        p: &Pairs<'_>,
-        v: &[Vec3],
-        k: usize,
-        lanes: __m256i,
-        js: &[usize; 8],
-    ) -> (__m256, __m256, __m256) {
-        // SAFETY: as the caller promises.
-        unsafe {
-            if ROWS {
-                let m = _mm256_castsi256_ps(lanes);
-                let (x, y, z) = rows3(v, js);
-                (
-                    _mm256_and_ps(x, m),
-                    _mm256_and_ps(y, m),
-                    _mm256_and_ps(z, m),
-                )
-            } else {
-                let j = load_index(p, k, lanes);
-                gather3(v, _mm256_add_epi32(j, _mm256_add_epi32(j, j)), lanes)
-            }
-        }
-    }
-
-    /// AVX2 `density_rate` (see the AVX-512 one).
-    ///
-    /// Not a `target_feature` function, so that it always inlines into the
-    /// pass (`pressure::rate_chunk_avx2`, compiled for AVX2 as a whole):
-    /// called per particle, its call, register set-up and lane sum were
-    /// a fifth of the pass. Callers must run in such a function.
-    ///
-    /// # Safety
-    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
-    /// list lies inside `v`.
-    #[inline(always)]
-    pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
-        // SAFETY: forwarded; rows only where they stay inside `v`.
-        unsafe {
-            if (p.hi as usize) < v.len() {
-                density_rate_rows(p, v, vi)
-            } else {
-                density_rate_gathered(p, v, vi)
-            }
-        }
-    }
-
-    /// [`density_rate`] with gathers, out of line: only the lists of the few
-    /// chunks whose candidates reach the last particle take it, and the
-    /// common path inlines into the pass without it.
-    ///
-    /// # Safety
-    /// As [`density_rate`].
-    #[cold]
-    #[inline(never)]
-    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
-    unsafe fn density_rate_gathered(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
-        let n = p.len();
-        assert!(p.padded(), "pair arrays without their padding");
-        let (vx, vy, vz) = (
-            _mm256_set1_ps(vi.x),
-            _mm256_set1_ps(vi.y),
-            _mm256_set1_ps(vi.z),
-        );
-        let mut acc = _mm256_setzero_ps();
-        let mut k = 0;
-        while k < n {
-            let lanes = tail(n - k);
-            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
-            // the padded pair arrays (checked above); gathered indices are list entries.
-            unsafe {
-                let js = indices(&p, k);
-                let gx = load_half(p.gx, k, lanes);
-                let gy = load_half(p.gy, k, lanes);
-                let gz = load_half(p.gz, k, lanes);
-                let (ux, uy, uz) = neighbours3::<false>(&p, v, k, lanes, &js);
-                acc = _mm256_add_ps(acc, rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz));
-            }
-            k += 8;
-        }
-        hsum(acc)
-    }
-
-    /// (v_i − v_j)·V_j ∇W_ij per lane, in the scalar loop's order.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn rate_terms(
-        vx: __m256,
-        vy: __m256,
-        vz: __m256,
-        ux: __m256,
-        uy: __m256,
-        uz: __m256,
-        gx: __m256,
-        gy: __m256,
-        gz: __m256,
-    ) -> __m256 {
-        // SAFETY: arithmetic only, AVX as the caller runs.
-        unsafe {
-            _mm256_add_ps(
-                _mm256_add_ps(
-                    _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
-                    _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
-                ),
-                _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
-            )
-        }
-    }
-
     /// A list's neighbour indices as the row passes read them, 8 at a time
     /// from `k` (lanes past the list as [`indices`] has them), relative to
     /// a base that [`by_index`] folds into the arrays' pointers: no
@@ -2015,6 +1798,189 @@ mod avx2 {
         };
     }
 
+    /// The list's indices `k..k + 8` (k < its length). Lanes past the list
+    /// hold an index that is valid all the same: in a narrow list the
+    /// entries after it (the next particle's list or the zero padding, i.e.
+    /// `base`: all in the chunk's candidate range, below `Pairs::hi`), in a
+    /// wide one its last entry. Scalar loads: the loads below need them as
+    /// integers, not as a vector.
+    ///
+    /// # Safety
+    /// A narrow list runs 8 entries past `k` (its padding, see `Pairs::padded`).
+    #[inline(always)]
+    unsafe fn indices(p: &Pairs<'_>, k: usize) -> [usize; 8] {
+        // SAFETY: as the caller promises; a wide list is not empty since k < len.
+        unsafe { by_index!(p, |idx, base| idx.at(k).map(|j| base + j)) }
+    }
+
+    /// `kk` at the eight indices `j`, by scalar loads (on Zen 3 faster than
+    /// a gather: 5.7 against 9.2 cycles per block, measured).
+    ///
+    /// # Safety
+    /// Every `j` lies inside `kk`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn scalars(kk: &[f32], j: &[usize; 8]) -> __m256 {
+        // SAFETY: as the caller promises.
+        unsafe { scalars_at(kk.as_ptr(), j) }
+    }
+
+    /// `*p.add(j)` at the eight indices `j` (see [`scalars`]).
+    ///
+    /// # Safety
+    /// AVX as the caller runs; every `p.add(j)` is readable.
+    #[inline(always)]
+    unsafe fn scalars_at(p: *const f32, j: &[usize; 8]) -> __m256 {
+        // SAFETY: as the caller promises.
+        unsafe {
+            _mm256_setr_ps(
+                *p.add(j[0]),
+                *p.add(j[1]),
+                *p.add(j[2]),
+                *p.add(j[3]),
+                *p.add(j[4]),
+                *p.add(j[5]),
+                *p.add(j[6]),
+                *p.add(j[7]),
+            )
+        }
+    }
+
+    /// The `Vec3`s at `p` (as floats) at the eight indices `j` as three
+    /// vectors of components, each read as one 16-byte row (its x, y, z and
+    /// the next element's x) and transposed: on Zen 3 8.5 against 21.5
+    /// cycles per block for the gathers of [`gather3`] (measured).
+    ///
+    /// # Safety
+    /// AVX as the caller runs; every 16 bytes from `p.add(3 * j)` are
+    /// readable (element j + 1 exists).
+    #[inline(always)]
+    unsafe fn rows3(p: *const f32, j: &[usize; 8]) -> (__m256, __m256, __m256) {
+        // SAFETY: as the caller promises.
+        unsafe {
+            let row = |l: usize| _mm_loadu_ps(p.add(3 * j[l]));
+            // Row l in 128-bit half 0, row l + 4 in half 1.
+            let r0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(0)), row(4));
+            let r1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(1)), row(5));
+            let r2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(2)), row(6));
+            let r3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(3)), row(7));
+            // x0 x1 y0 y1 | x4 x5 y4 y5, z0 z1 _ _ | z4 z5 _ _, and rows 2, 3 (6, 7) alike.
+            let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(r0, r1));
+            let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(r0, r1));
+            let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(r2, r3));
+            let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(r2, r3));
+            (
+                _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2)),
+                _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2)),
+                _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3)),
+            )
+        }
+    }
+
+    /// The velocities of neighbours `k..k + 8` as components, gathered,
+    /// lanes outside `lanes` zero (the passes' cold path, see
+    /// [`density_rate_gathered`]).
+    ///
+    /// # Safety
+    /// As [`gather3`]; the list as [`load_index`] needs.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn gathered3(
+        p: &Pairs<'_>,
+        v: &[Vec3],
+        k: usize,
+        lanes: __m256i,
+    ) -> (__m256, __m256, __m256) {
+        // SAFETY: as the caller promises.
+        unsafe {
+            let j = load_index(p, k, lanes);
+            gather3(v, _mm256_add_epi32(j, _mm256_add_epi32(j, j)), lanes)
+        }
+    }
+
+    /// AVX2 `density_rate` (see the AVX-512 one).
+    ///
+    /// Not a `target_feature` function, so that it always inlines into the
+    /// pass (`pressure::rate_chunk_avx2`, compiled for AVX2 as a whole):
+    /// called per particle, its call, register set-up and lane sum were
+    /// a fifth of the pass. Callers must run in such a function.
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`); every index of the
+    /// list lies inside `v`.
+    #[inline(always)]
+    pub unsafe fn density_rate(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        // SAFETY: forwarded; rows only where they stay inside `v`.
+        unsafe {
+            if (p.hi as usize) < v.len() {
+                density_rate_rows(p, v, vi)
+            } else {
+                density_rate_gathered(p, v, vi)
+            }
+        }
+    }
+
+    /// [`density_rate`] with gathers, out of line: only the lists of the few
+    /// chunks whose candidates reach the last particle take it, and the
+    /// common path inlines into the pass without it.
+    ///
+    /// # Safety
+    /// As [`density_rate`].
+    #[cold]
+    #[inline(never)]
+    #[target_feature(enable = "avx2,fma,f16c,popcnt")]
+    unsafe fn density_rate_gathered(p: Pairs<'_>, v: &[Vec3], vi: Vec3) -> f32 {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        let (vx, vy, vz) = (
+            _mm256_set1_ps(vi.x),
+            _mm256_set1_ps(vi.y),
+            _mm256_set1_ps(vi.z),
+        );
+        let mut acc = _mm256_setzero_ps();
+        let mut k = 0;
+        while k < n {
+            let lanes = tail(n - k);
+            // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
+            // the padded pair arrays (checked above); gathered indices are list entries.
+            unsafe {
+                let gx = load_half(p.gx, k, lanes);
+                let gy = load_half(p.gy, k, lanes);
+                let gz = load_half(p.gz, k, lanes);
+                let (ux, uy, uz) = gathered3(&p, v, k, lanes);
+                acc = _mm256_add_ps(acc, rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz));
+            }
+            k += 8;
+        }
+        hsum(acc)
+    }
+
+    /// (v_i − v_j)·V_j ∇W_ij per lane, in the scalar loop's order.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rate_terms(
+        vx: __m256,
+        vy: __m256,
+        vz: __m256,
+        ux: __m256,
+        uy: __m256,
+        uz: __m256,
+        gx: __m256,
+        gy: __m256,
+        gz: __m256,
+    ) -> __m256 {
+        // SAFETY: arithmetic only, AVX as the caller runs.
+        unsafe {
+            _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_mul_ps(_mm256_sub_ps(vx, ux), gx),
+                    _mm256_mul_ps(_mm256_sub_ps(vy, uy), gy),
+                ),
+                _mm256_mul_ps(_mm256_sub_ps(vz, uz), gz),
+            )
+        }
+    }
+
     /// [`density_rate`] with the neighbour velocities read as rows
     /// (`p.hi < v.len()`), whole blocks unmasked (see [`blocks`]).
     ///
@@ -2041,7 +2007,7 @@ mod avx2 {
                     n,
                     #[inline(always)]
                     |k, mask| {
-                        let (ux, uy, uz) = rows3_at(vb, &idx.at(k));
+                        let (ux, uy, uz) = rows3(vb, &idx.at(k));
                         let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
                         let d = rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz);
                         acc = _mm256_add_ps(acc, keep(d, mask));
@@ -2188,8 +2154,7 @@ mod avx2 {
             // SAFETY: the indices loaded as `load_index` requires, whole blocks inside
             // the padded pair arrays (checked above); gathered indices are list entries.
             unsafe {
-                let js = indices(&p, k);
-                let (ux, uy, uz) = neighbours3::<false>(&p, v, k, lanes, &js);
+                let (ux, uy, uz) = gathered3(&p, v, k, lanes);
                 let gx = load_half(p.gx, k, lanes);
                 let gy = load_half(p.gy, k, lanes);
                 let gz = load_half(p.gz, k, lanes);
@@ -2201,7 +2166,8 @@ mod avx2 {
                 ay = _mm256_add_ps(ay, _mm256_mul_ps(gy, f));
                 az = _mm256_add_ps(az, _mm256_mul_ps(gz, f));
                 if warm {
-                    let kj = _mm256_and_ps(scalars(kk, &js), _mm256_castsi256_ps(lanes));
+                    let kj =
+                        _mm256_and_ps(scalars(kk, &indices(&p, k)), _mm256_castsi256_ps(lanes));
                     let s = _mm256_add_ps(vki, kj);
                     px = _mm256_add_ps(px, _mm256_mul_ps(gx, s));
                     py = _mm256_add_ps(py, _mm256_mul_ps(gy, s));
@@ -2254,7 +2220,7 @@ mod avx2 {
                     #[inline(always)]
                     |k, mask| {
                         let js = idx.at(k);
-                        let (ux, uy, uz) = rows3_at(vb, &js);
+                        let (ux, uy, uz) = rows3(vb, &js);
                         let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
                         let c = half8(p.cv, k);
                         let vg = keep(rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz), mask);

@@ -453,6 +453,31 @@ mod tests {
         assert!(one < 2.6e-7, "{one}");
     }
 
+    /// Lane `j` of the vector sums `got` against the f64 field `want` and
+    /// the portable loop's `portable`, each within `tol` of `scale` (the
+    /// sum of the terms' magnitudes); returns the worst error against f64.
+    fn check_lane(
+        got: &Acc,
+        portable: &Acc,
+        j: usize,
+        want: [f64; 3],
+        scale: f64,
+        tol: f64,
+    ) -> f64 {
+        let g = [got.x[j], got.y[j], got.z[j]];
+        let p = [portable.x[j], portable.y[j], portable.z[j]];
+        let mut worst = 0.0f64;
+        for a in 0..3 {
+            assert!(g[a].is_finite(), "lane {j}");
+            let e = (g[a] as f64 - want[a]).abs() / scale;
+            worst = worst.max(e);
+            assert!(e < tol, "lane {j} axis {a}: {} vs f64 {}", g[a], want[a]);
+            let ep = (g[a] - p[a]).abs() as f64 / scale;
+            assert!(ep < tol, "lane {j} axis {a}: {} vs portable {}", g[a], p[a]);
+        }
+        worst
+    }
+
     /// Field ·4π of `s` at (x, y, z) in f64, with the kernel of
     /// [`super::super::kernel`], and the sum of the terms' magnitudes (the
     /// scale of f32 rounding, since near terms cancel).
@@ -535,23 +560,10 @@ mod tests {
                 })
                 .count();
             let (want, scale) = p2p_f64(&s, x, h);
-            let g = [got.x[j], got.y[j], got.z[j]];
-            let p = [portable.x[j], portable.y[j], portable.z[j]];
-            for a in 0..3 {
-                assert!(g[a].is_finite(), "lane {j}");
-                let e = (g[a] as f64 - want[a]).abs() / scale;
-                worst = worst.max(e);
-                // f32 rounding of ~300 terms of ~30 operations each, and
-                // 5 × 2e-7 from 1/r⁵ (one Newton step).
-                assert!(e < 2e-6, "lane {j} axis {a}: {} vs f64 {}", g[a], want[a]);
-                let ep = (g[a] - p[a]).abs() as f64 / scale;
-                assert!(
-                    ep < 2e-6,
-                    "lane {j} axis {a}: {} vs portable {}",
-                    g[a],
-                    p[a]
-                );
-            }
+            // f32 rounding of ~300 terms of ~30 operations each, and
+            // 5 × 2e-7 from 1/r⁵ (one Newton step).
+            let e = check_lane(&got, &portable, j, want, scale, 2e-6);
+            worst = worst.max(e);
         }
         eprintln!(
             "p2p: {near} near pairs of {}, error / Σ|term| {worst:.1e}",
@@ -644,20 +656,7 @@ mod tests {
                         + 6.0 * sr.length()
                         + r2 * d.length());
             }
-            let g = [got.x[j], got.y[j], got.z[j]];
-            let p = [portable.x[j], portable.y[j], portable.z[j]];
-            for a in 0..3 {
-                let e = (g[a] as f64 - want[a]).abs() / scale;
-                worst = worst.max(e);
-                assert!(e < 5e-7, "lane {j} axis {a}: {} vs f64 {}", g[a], want[a]);
-                let ep = (g[a] - p[a]).abs() as f64 / scale;
-                assert!(
-                    ep < 5e-7,
-                    "lane {j} axis {a}: {} vs portable {}",
-                    g[a],
-                    p[a]
-                );
-            }
+            worst = worst.max(check_lane(&got, &portable, j, want.to_array(), scale, 5e-7));
         }
         eprintln!("m2p: error / Σ|term| {worst:.1e}");
     }

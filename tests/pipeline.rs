@@ -168,3 +168,44 @@ fn layer_gathers_toward_a_magnet_below_and_frames_show_it() {
         "centre differs by {centre:.1}, corner by {corner:.1}"
     );
 }
+
+/// `ferroflow bench --quick --case pipeline/ferrofluid`: the coupled step at
+/// 40,960 particles reports its cost per node and, at its last step, the
+/// error of the run's H and Kelvin force against a fresh direct solve of the
+/// same particles (relative residual 1e-6). The run's solve reuses its trees
+/// across steps, starts from the last steps' M and takes its CG products from
+/// a cheaper tree, so this is where what it reuses or skips shows: the
+/// bench's accuracy targets hold.
+#[test]
+fn coupled_bench_reports_cost_and_accuracy_within_targets() {
+    let o = run_ff(&[
+        "bench",
+        "--json",
+        "--quick",
+        "--case",
+        "pipeline/ferrofluid",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench --json prints JSON");
+    let case = v.as_array().and_then(|a| a.first()).expect("one record");
+    assert_eq!(case["case"], "pipeline/ferrofluid", "{case}");
+    assert_eq!(case["particles"], 40960, "{case}");
+    for key in [
+        "median_ms",
+        "mean_ms",
+        "sph_ms",
+        "magnetization_ms",
+        "force_ms",
+    ] {
+        assert!(
+            case[key].as_f64().is_some_and(|ms| ms > 0.0),
+            "{key}: {case}"
+        );
+    }
+    let evals = case["evaluations_per_step"].as_f64().unwrap_or(0.0);
+    assert!((1.0..10.0).contains(&evals), "{case}");
+    let h = case["h_error"].as_f64().expect("h_error");
+    let f = case["force_error"].as_f64().expect("force_error");
+    assert!(h > 0.0 && h <= 1e-3, "H error {h} (target 1e-3): {case}");
+    assert!(f > 0.0 && f <= 1e-2, "force error {f} (target 1 %): {case}");
+}

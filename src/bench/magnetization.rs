@@ -30,16 +30,53 @@ use super::{BenchOptions, BenchRecord, median_ms, time_ms};
 /// Default fast-sum settings (the node's defaults).
 pub const THETA: f32 = 0.18;
 /// Most particles per leaf.
-pub const LEAF: usize = 16;
+pub const LEAF: usize = 24;
 const SPACING: f64 = 0.001;
 
 fn layer(n_side: usize) -> Vec<Vec3> {
+    // `FF_POSITIONS=file`: the particles of a recorded step instead (raw
+    // little-endian f32 x, y, z per particle), to tune on a settled fluid.
+    if let Some(path) = std::env::var_os("FF_POSITIONS") {
+        return read_positions(&path);
+    }
     let w = n_side as f64 * SPACING;
-    Shape::Box {
+    let mut pos = Shape::Box {
         min: DVec3::new(-w / 2.0, -w / 2.0, 0.0),
         max: DVec3::new(w / 2.0, w / 2.0, 10.0 * SPACING),
     }
-    .fill(SPACING)
+    .fill(SPACING);
+    // `FF_JITTER=a`: move each particle by up to ±a spacings per axis
+    // (deterministic), as a settled fluid's particles sit off the lattice.
+    let jitter: f32 = std::env::var("FF_JITTER")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.0);
+    if jitter > 0.0 {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        for p in &mut pos {
+            *p += Vec3::new(next(), next(), next()) * (jitter * SPACING as f32);
+        }
+    }
+    pos
+}
+
+/// Raw little-endian f32 x, y, z per particle.
+fn read_positions(path: &std::ffi::OsStr) -> Vec<Vec3> {
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let f: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    f.chunks_exact(3)
+        .map(|c| Vec3::new(c[0], c[1], c[2]))
+        .collect()
 }
 
 /// CPU time of this process (all threads), ms, from /proc (10 ms ticks); NaN elsewhere.
@@ -113,10 +150,18 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         let mut s2 = DipoleSum::new(&pos, h, method);
         let mut m: Vec<Vec3> = h0.iter().map(|x| *x * 0.75).collect();
         let mut hf: Vec<Vec3> = h0.iter().zip(&m).map(|(a, b)| *a - *b / 3.0).collect();
-        let rep = solve(&mut s2, law, &h0, &mut m, &mut hf, &settings);
+        let rep = solve(&mut s2, None, law, &h0, &mut m, &mut hf, &settings);
         let solve_ms = t.elapsed().as_secs_f64() * 1e3;
         let moments: Vec<Vec3> = m.iter().map(|x| *x * v as f32).collect();
         let mut field = vec![Vec3::ZERO; n];
+        // `FF_MOVED=file`: evaluate at these positions with the tree built
+        // above (the reuse of a tree across steps).
+        let mut pos = pos;
+        let mut moved_by = 0.0;
+        if let Some(path) = std::env::var_os("FF_MOVED") {
+            pos = read_positions(&path);
+            moved_by = sum.move_to(&pos);
+        }
         let reps = if opts.quick { 10 } else { 30 };
         let (fast_ms, fast_cpu) = timed(reps, || sum.field(&moments, &mut field));
         // Error against the direct sum at a deterministic sample of particles.
@@ -129,6 +174,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         out.push(
             BenchRecord::new("magnetization/tree", n, fast_ms)
                 .with("rel_error", err)
+                .with("moved_by", moved_by as f64)
                 .with("cpu_ms", fast_cpu)
                 .with("threads", rayon::current_num_threads() as u64)
                 .with("theta", theta as f64)

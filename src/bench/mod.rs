@@ -77,6 +77,8 @@ pub struct Case {
     pub name: &'static str,
     /// Measures it.
     pub run: fn(&BenchOptions) -> Result<Vec<BenchRecord>>,
+    /// Runs only when a `--case` names it (too long for every bench run).
+    pub opt_in: bool,
 }
 
 /// Every case, in the order they run.
@@ -85,34 +87,47 @@ fn cases() -> Vec<Case> {
         Case {
             name: "engine/lattice_step",
             run: engine_overhead,
+            opt_in: false,
         },
         Case {
             name: "sph/dam_break",
             run: sph::dam_break,
+            opt_in: false,
         },
         Case {
             name: "record/particles_40960",
             run: record::recording_cost,
+            opt_in: false,
         },
         Case {
             name: "magnetization",
             run: magnetization::run,
+            opt_in: false,
         },
         Case {
             name: "pipeline/ferrofluid",
             run: pipeline::ferrofluid,
+            opt_in: false,
+        },
+        Case {
+            name: "pipeline/growth",
+            run: pipeline::growth,
+            opt_in: true,
         },
         Case {
             name: "render/spiked_plate_640x480",
             run: render::spiked_plate_frame,
+            opt_in: false,
         },
         Case {
             name: "spikes/frame_40960",
             run: spikes::frame,
+            opt_in: false,
         },
         Case {
             name: "surface/",
             run: surface::run,
+            opt_in: false,
         },
     ]
 }
@@ -173,7 +188,13 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     let opts = BenchOptions { quick: args.quick };
     let selected: Vec<Case> = cases()
         .into_iter()
-        .filter(|c| args.case.is_empty() || args.case.iter().any(|n| c.name.contains(n.as_str())))
+        .filter(|c| {
+            if args.case.is_empty() {
+                !c.opt_in
+            } else {
+                args.case.iter().any(|n| c.name.contains(n.as_str()))
+            }
+        })
         .collect();
     if selected.is_empty() {
         let names: Vec<&str> = cases().iter().map(|c| c.name).collect();

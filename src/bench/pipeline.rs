@@ -1,13 +1,35 @@
 //! `pipeline/ferrofluid`: the coupled step of graphs/ferrofluid.yaml (sph +
-//! magnet field + magnetization + Kelvin force fed back `@prev`) at 40,960
-//! particles: a 64 × 64 × 10 layer at 1 mm spacing in a square dish, with
-//! the magnet at its closest approach (20 mm below the floor), so the
-//! magnetization solve and the force are as busy as they get in Fig. 9.
+//! magnet field + magnetization + Kelvin force fed back `@prev`): a layer
+//! 10 mm deep at 1 mm spacing in a square box (64 × 64 mm at 40,960
+//! particles), the magnet at its closest approach of Fig. 9 (20 mm below the
+//! floor), run long enough for the fluid to heap over the magnet (300 steps;
+//! 20 with `--quick`), so the magnetization solve and the force are as busy
+//! as they get.
+//!
+//! Figures: `median_ms` and `mean_ms` per step (the first three steps, cold,
+//! left out of both), each node's mean ms per step (`<node>_ms`, all steps),
+//! the magnetization's `evaluations_per_step` and its fast sum's load, and
+//! the accuracy of what the coupled step computes: at three steps spread
+//! over the run (one with `--quick`) the same particles are solved again with
+//! the direct sum to a relative residual of 1e-6, and `h_error` and
+//! `force_error` are the relative RMS errors of the run's H and Kelvin force
+//! density against that reference (whatever the step reuses from earlier
+//! steps counts in them).
+//!
+//! `pipeline/ferrofluid_growth` runs the same scene at 10,240 and 163,840
+//! particles (footprint 32 × 32 and 128 × 128 mm; no accuracy check), for the
+//! cost's growth with N. `FF_STEPS` overrides the step count.
 
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
+use std::time::Instant;
 
 use anyhow::{Result, anyhow};
 use ferroflow_engine::prelude::*;
+use ferroflow_nodes::force::{ForceSettings, kelvin_force};
+use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
+use ferroflow_nodes::magnetization::tree::rms_relative_error;
+use ferroflow_nodes::magnetization::{DipoleSum, Method};
 
 use super::{BenchOptions, BenchRecord, median_ms};
 
@@ -20,8 +42,8 @@ nodes:
       preset: ferrofluid
       spacing: 0.001
       xsph: 0.05
-      container: { kind: box, min: [-0.032, -0.032, 0], max: [0.032, 0.032, 0.02] }
-      fluid: { shape: box, min: [-0.032, -0.032, 0], max: [0.032, 0.032, 0.0100001] }
+      container: { kind: box, min: [-HALF, -HALF, 0], max: [HALF, HALF, 0.02] }
+      fluid: { shape: box, min: [-HALF, -HALF, 0], max: [HALF, HALF, 0.0100001] }
     inputs: { force: force/force@prev }
   - id: magnet
     type: dipole_magnets
@@ -36,55 +58,246 @@ nodes:
     inputs: { particles: sph/particles, h: magnetization/h, m: magnetization/m }
 ";
 
-/// Counts the particles the fluid emits and times each step.
-struct ParticleCount(usize, std::time::Instant, Vec<f64>);
+/// The magnetization law of [`GRAPH`].
+const LAW: Law = Law::Langevin {
+    chi0: 1.5,
+    ms: 30000.0,
+};
+/// The magnetization node's default smoothing (× V^(1/3)).
+const MAG_SMOOTHING: f64 = 1.5;
+/// The force node's default kernel radius (× spacing).
+const FORCE_SMOOTHING: f64 = 2.0;
 
-impl Observer for ParticleCount {
+/// Streams of one step kept for the accuracy check.
+#[derive(Default)]
+struct Snapshot {
+    step: u64,
+    particles: Option<Arc<Stream>>,
+    h0: Option<Arc<Stream>>,
+    h: Option<Arc<Stream>>,
+    m: Option<Arc<Stream>>,
+    force: Option<Arc<Stream>>,
+}
+
+/// Times each step, counts the magnetization's evaluations and keeps the
+/// streams of the steps to check.
+struct Watch {
+    particles: usize,
+    last: Instant,
+    step_ms: Vec<f64>,
+    evaluations: Vec<f64>,
+    direct_per_particle: Vec<f64>,
+    check_steps: Vec<u64>,
+    snapshots: Vec<Snapshot>,
+}
+
+impl Observer for Watch {
     fn name(&self) -> &str {
-        "particle count"
+        "pipeline bench"
     }
     fn on_output(
         &mut self,
-        _: &ferroflow_engine::graph::Graph,
-        _: usize,
-        _: usize,
-        _: u64,
+        graph: &ferroflow_engine::graph::Graph,
+        node: usize,
+        port: usize,
+        step: u64,
         _: f64,
-        v: &std::sync::Arc<Stream>,
+        v: &Arc<Stream>,
     ) -> Result<(), ferroflow_engine::run::BoxError> {
-        if let Some(p) = v.as_particles() {
-            self.0 = p.len();
+        let n = &graph.nodes[node];
+        let key = format!("{}/{}", n.id, n.info.outputs[port].name);
+        if key == "magnetization/metrics"
+            && let Some(m) = v.as_metrics()
+        {
+            for (name, value) in &m.values {
+                match name.as_str() {
+                    "evaluations" => self.evaluations.push(*value),
+                    "direct_sources_per_particle" => self.direct_per_particle.push(*value),
+                    _ => {}
+                }
+            }
         }
+        if let Some(p) = v.as_particles() {
+            self.particles = p.len();
+        }
+        if !self.check_steps.contains(&step) {
+            return Ok(());
+        }
+        if self.snapshots.last().is_none_or(|s| s.step != step) {
+            self.snapshots.push(Snapshot {
+                step,
+                ..Default::default()
+            });
+        }
+        let s = self.snapshots.last_mut().expect("pushed above");
+        let slot = match key.as_str() {
+            "sph/particles" => &mut s.particles,
+            "magnet/h0" => &mut s.h0,
+            "magnetization/h" => &mut s.h,
+            "magnetization/m" => &mut s.m,
+            "force/force" => &mut s.force,
+            _ => return Ok(()),
+        };
+        *slot = Some(v.clone());
         Ok(())
     }
     fn on_step_end(&mut self, _: u64, _: f64) -> Result<(), ferroflow_engine::run::BoxError> {
-        let now = std::time::Instant::now();
-        self.2.push((now - self.1).as_secs_f64() * 1e3);
-        self.1 = now;
+        let now = Instant::now();
+        self.step_ms.push((now - self.last).as_secs_f64() * 1e3);
+        self.last = now;
         Ok(())
     }
 }
 
-/// Measures ms per coupled step and each node's share.
-pub fn ferrofluid(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let steps: u64 = if opts.quick { 10 } else { 60 };
-    let registry = crate::run::registry();
-    let yaml = GRAPH.replace("STEPS", &steps.to_string());
-    let graph =
-        load_graph_str(&yaml, "pipeline/ferrofluid", &[], &registry).map_err(|d| anyhow!("{d}"))?;
-    let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow!("{d}"))?;
-    let mut count = ParticleCount(0, std::time::Instant::now(), Vec::new());
-    let report = engine.run(steps, &mut [&mut count], &AtomicBool::new(false))?;
-    let particles = count.0;
-    // The first steps start the solve cold; time the warm ones.
-    let warm = count.2.split_off(count.2.len().min(3));
-    let per_step = median_ms(warm);
-    let mut rec =
-        BenchRecord::new("pipeline/ferrofluid", particles, per_step).with("steps", report.steps);
-    for n in &report.nodes {
-        rec = rec
-            .with(&format!("{}_ms", n.id), n.mean_ms)
-            .with(&format!("{}_share", n.id), n.share);
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Relative RMS errors of H and of the force at one snapshot against a
+/// reference solve with the direct sum (relative residual 1e-6).
+fn accuracy(s: &Snapshot) -> Result<(f64, f64)> {
+    let missing = |what: &str| anyhow!("step {}: no `{what}` captured", s.step);
+    let p = s
+        .particles
+        .as_deref()
+        .and_then(Stream::as_particles)
+        .ok_or_else(|| missing("sph/particles"))?;
+    let field = |v: &Option<Arc<Stream>>, what: &str| {
+        v.as_deref()
+            .and_then(Stream::as_vector_field)
+            .map(|f| f.values.clone())
+            .ok_or_else(|| missing(what))
+    };
+    let h0 = field(&s.h0, "magnet/h0")?;
+    let h_run = field(&s.h, "magnetization/h")?;
+    let m_run = field(&s.m, "magnetization/m")?;
+    let f_run = field(&s.force, "force/force")?;
+    let volume = p.particle_volume() as f64;
+    let smoothing = (MAG_SMOOTHING * volume.cbrt()) as f32;
+    let mut sum = DipoleSum::new(&p.positions, smoothing, Method::Direct);
+    // Started from the run's solution: the reference converges to its own
+    // tolerance whatever the start.
+    let mut m = m_run.clone();
+    let mut h = h_run.clone();
+    let settings = SolveSettings {
+        tolerance: 1e-6,
+        max_iterations: 400,
+        volume,
+    };
+    let rep = solve(&mut sum, None, LAW, &h0, &mut m, &mut h, &settings);
+    if !rep.converged {
+        return Err(anyhow!(
+            "step {}: the reference solve stopped at residual {:.2e}",
+            s.step,
+            rep.residual
+        ));
     }
-    Ok(vec![rec])
+    let volumes: Vec<f32> = p
+        .densities
+        .iter()
+        .map(|rho| {
+            if *rho > 0.0 {
+                p.mass / rho
+            } else {
+                p.particle_volume()
+            }
+        })
+        .collect();
+    let f_ref = kelvin_force(
+        &p.positions,
+        &volumes,
+        &h,
+        &m,
+        &ForceSettings {
+            radius: FORCE_SMOOTHING * p.spacing as f64,
+            correct: true,
+        },
+    );
+    Ok((
+        rms_relative_error(&h_run, &h),
+        rms_relative_error(&f_run, &f_ref),
+    ))
+}
+
+/// Runs the coupled scene with a layer `side` × `side` particles across.
+fn run_scene(side: usize, steps: u64, checks: &[u64], name: &str) -> Result<BenchRecord> {
+    let registry = crate::run::registry();
+    let half = side as f64 * 0.0005 + 1e-7;
+    let yaml = GRAPH
+        .replace("STEPS", &steps.to_string())
+        .replace("HALF", &format!("{half}"));
+    let graph = load_graph_str(&yaml, name, &[], &registry).map_err(|d| anyhow!("{d}"))?;
+    let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow!("{d}"))?;
+    let mut watch = Watch {
+        particles: 0,
+        last: Instant::now(),
+        step_ms: Vec::new(),
+        evaluations: Vec::new(),
+        direct_per_particle: Vec::new(),
+        check_steps: checks.to_vec(),
+        snapshots: Vec::new(),
+    };
+    let report = engine.run(steps, &mut [&mut watch], &AtomicBool::new(false))?;
+    // The first steps start the solve cold; time the warm ones.
+    let warm = watch.step_ms.split_off(watch.step_ms.len().min(3));
+    let mut rec = BenchRecord::new(name, watch.particles, median_ms(warm.clone()))
+        .with("mean_ms", mean(&warm))
+        .with("steps", report.steps)
+        .with("threads", rayon::current_num_threads() as u64)
+        .with("evaluations_per_step", mean(&watch.evaluations))
+        .with(
+            "direct_sources_per_particle",
+            watch
+                .direct_per_particle
+                .last()
+                .copied()
+                .unwrap_or(f64::NAN),
+        );
+    for n in &report.nodes {
+        rec = rec.with(&format!("{}_ms", n.id), n.mean_ms);
+    }
+    if !watch.snapshots.is_empty() {
+        let mut h_err: f64 = 0.0;
+        let mut f_err: f64 = 0.0;
+        let mut at = Vec::new();
+        for s in &watch.snapshots {
+            let (h, f) = accuracy(s)?;
+            at.push(serde_json::json!({ "step": s.step, "h_error": h, "force_error": f }));
+            h_err = h_err.max(h);
+            f_err = f_err.max(f);
+        }
+        rec = rec
+            .with("h_error", h_err)
+            .with("force_error", f_err)
+            .with("accuracy_at", serde_json::Value::Array(at));
+    }
+    Ok(rec)
+}
+
+fn steps(opts: &BenchOptions) -> u64 {
+    std::env::var("FF_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if opts.quick { 20 } else { 300 })
+}
+
+/// `pipeline/ferrofluid` at 40,960 particles, with its accuracy figures.
+pub fn ferrofluid(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
+    let steps = steps(opts);
+    // Three steps spread over the run (the last one only with --quick).
+    let checks: Vec<u64> = if opts.quick {
+        vec![steps - 1]
+    } else {
+        vec![steps / 3, 2 * steps / 3, steps - 1]
+    };
+    Ok(vec![run_scene(64, steps, &checks, "pipeline/ferrofluid")?])
+}
+
+/// `pipeline/ferrofluid_growth`: the same at 10,240 and 163,840 particles.
+pub fn growth(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
+    let steps = steps(opts);
+    [32, 128]
+        .into_iter()
+        .map(|side| run_scene(side, steps, &[], "pipeline/ferrofluid"))
+        .collect()
 }

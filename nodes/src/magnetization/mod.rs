@@ -6,9 +6,16 @@
 //! H_i = H0_i − M_i/3 + V Σ_j T(x_i − x_j) M_j: the sources' field, the
 //! particle's own field (−M/3, the Lorentz cavity term of a sphere) and the
 //! smoothed dipole field of all others ([`kernel`]). With M = f(H) (linear χ or
-//! Langevin) this is solved by conjugate gradients ([`solve`]), warm-started
-//! from the previous step, the dipole sum by a tree (cell–cell expansions far
-//! away, [`fmm`]; Barnes–Hut nearer) or directly ([`tree`]).
+//! Langevin) this is solved by Newton's method with conjugate gradients
+//! ([`solve`]), the dipole sum by a tree (cell–cell expansions far away,
+//! [`fmm`]; Barnes–Hut nearer) or directly ([`tree`]).
+//!
+//! Time coherence across steps (the node's state; a replay from step 0
+//! rebuilds it identically): the solve starts from M extrapolated linearly
+//! from the last two steps; the trees and their interaction lists are kept,
+//! moved with the particles, until a particle has gone `rebuild_distance`
+//! from where it was at the build; and the CG products take a cheaper tree
+//! (`inner_theta`), only each Newton step's residual the accurate one.
 
 pub mod fmm;
 pub mod kernel;
@@ -24,10 +31,48 @@ use glam::Vec3;
 pub use solve::{Law, SolveReport, SolveSettings, langevin};
 pub use tree::{DipoleSum, Method};
 
-/// The node's state: the last magnetization, for the warm start.
+/// The node's state: the last two steps' magnetization and field, for the
+/// warm start (extrapolated linearly in time).
 struct MagnetizationNode {
     warm: Vec<Vec3>,
-    warm_h: Vec<Vec3>,
+    /// M of the step before `warm`, or empty.
+    older: Vec<Vec3>,
+    /// The fast sum of an earlier step, moved along with the particles
+    /// until one has gone `rebuild_distance` from where it was built.
+    sum: Option<DipoleSum>,
+    /// The cheaper sum of the solve's CG products (`inner_theta`), kept likewise.
+    inner: Option<DipoleSum>,
+}
+
+/// Keeps the sum in `slot`, moved to `positions`, while it was built for
+/// these particles with this smoothing and method and none has moved
+/// `rebuild_at` (m) since; else builds it anew. Returns whether it built.
+fn keep_or_build(
+    slot: &mut Option<DipoleSum>,
+    positions: &[Vec3],
+    h: f32,
+    method: Method,
+    rebuild_at: f32,
+) -> bool {
+    let moved = match slot {
+        Some(s) if s.len() == positions.len() && s.smoothing() == h && s.method() == method => {
+            s.move_to(positions)
+        }
+        _ => f32::INFINITY,
+    };
+    let rebuild = !(moved <= rebuild_at);
+    if rebuild {
+        *slot = Some(DipoleSum::new(positions, h, method));
+    }
+    rebuild
+}
+
+/// `2 a − b` in place of `a` (linear extrapolation from b to a, one step on).
+fn extrapolate(a: &mut [Vec3], b: &[Vec3]) {
+    use rayon::prelude::*;
+    a.par_iter_mut()
+        .zip(b.par_iter())
+        .for_each(|(a, b)| *a = 2.0 * *a - *b);
 }
 
 /// Reads the magnetization law at time `t`.
@@ -111,7 +156,33 @@ impl Node for MagnetizationNode {
             max_iterations: p.int("max_iterations") as usize,
             volume,
         };
-        let mut sum = DipoleSum::new(&particles.positions, h, method_from(p));
+        // Time coherence: the trees, their cells and interaction lists are
+        // kept while particles move little (measured: reused for 5 steps of
+        // the coupled bench, up to 0.76 spacings, the sum's error is
+        // unchanged; at 0.96 it grows by a third).
+        let rebuild_at = (p.f64("rebuild_distance") * volume.cbrt()) as f32;
+        let method = method_from(p);
+        let positions = &particles.positions;
+        let rebuilt = keep_or_build(&mut self.sum, positions, h, method, rebuild_at);
+        // The CG products of the solve take a cheaper tree (defect correction).
+        let inner_method = match method {
+            Method::Tree { theta, leaf_size } if p.f64("inner_theta") as f32 > theta => {
+                Some(Method::Tree {
+                    theta: p.f64("inner_theta") as f32,
+                    leaf_size,
+                })
+            }
+            _ => None,
+        };
+        match inner_method {
+            Some(m) => _ = keep_or_build(&mut self.inner, positions, h, m, rebuild_at),
+            None => self.inner = None,
+        }
+        let sum = self.sum.as_mut().expect("built above");
+        let last_m = self.warm.clone();
+        if self.older.len() == n && self.warm.len() == n {
+            extrapolate(&mut self.warm, &self.older);
+        }
         if self.warm.len() != n {
             // Cold start: each particle as an isolated sphere in H0.
             self.warm = h0
@@ -122,16 +193,16 @@ impl Node for MagnetizationNode {
                 })
                 .collect();
         }
-        // Last step's H seeds the Langevin susceptibility; else H0 − M/3.
-        let mut hfield = if self.warm_h.len() == n {
-            std::mem::take(&mut self.warm_h)
-        } else {
-            h0.iter()
-                .zip(&self.warm)
-                .map(|(a, m)| *a - *m / 3.0)
-                .collect()
-        };
-        let rep = solve::solve(&mut sum, law, &h0, &mut self.warm, &mut hfield, &settings);
+        let mut hfield = vec![Vec3::ZERO; n];
+        let rep = solve::solve(
+            sum,
+            self.inner.as_mut(),
+            law,
+            &h0,
+            &mut self.warm,
+            &mut hfield,
+            &settings,
+        );
         if !rep.converged {
             tracing::warn!(
                 step = ctx.step,
@@ -145,6 +216,7 @@ impl Node for MagnetizationNode {
         metrics.push("outer_iterations", rep.outer as f64);
         metrics.push("residual", rep.residual);
         metrics.push("converged", if rep.converged { 1.0 } else { 0.0 });
+        metrics.push("tree_rebuilt", if rebuilt { 1.0 } else { 0.0 });
         let mean_m = solve::mean(&self.warm);
         metrics.push("mean_m_x", mean_m.x);
         metrics.push("mean_m_y", mean_m.y);
@@ -157,7 +229,7 @@ impl Node for MagnetizationNode {
         metrics.push("multipoles_per_particle", counts.multipoles_per_target);
         metrics.push("m2l_per_group", counts.m2l_per_group);
         let positions = particles.positions.clone();
-        self.warm_h = hfield.clone();
+        self.older = last_m;
         ctx.emit(
             "h",
             VectorField {
@@ -189,7 +261,9 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("smoothing", "", 1.5, "near-field smoothing radius h as a multiple of V^(1/3); exact dipole field beyond h").positive().constant(),
         ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: octree with cell–cell (FMM) far field and Barnes–Hut near field (O(N)), or direct (N², the reference)").constant(),
         ParamSpec::float("theta", "", 0.18, "opening angle of the tree, the accuracy parameter: a cell of radius b is used as a multipole at distance d from a block when b < θ d, and expanded about a target cell when the two radii add to less than min(2.5 θ, 0.6) d; relative RMS error of the particle field ≈ 0.1·θ³ (below 0.15·θ³)").positive().max(1.0).constant(),
-        ParamSpec::int("leaf_size", "", 16, "most particles in an octree leaf").min(1.0).max(4096.0),
+        ParamSpec::int("leaf_size", "", 24, "most particles in an octree leaf (24: cheapest on a settled layer; leaves are summed directly or as one multipole)").min(1.0).max(4096.0),
+        ParamSpec::float("inner_theta", "", 0.5, "opening angle of the cheaper tree that the solve's CG products use, only the residual at each Newton step using the accurate one (defect correction: the correction is off by that tree's error, ~2e-2 at 0.5, times its own small size); at or below `theta`, every product uses the accurate tree").min(0.0).max(1.0).constant(),
+        ParamSpec::float("rebuild_distance", "", 0.5, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),
         ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is 3–6e-4 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
     ]
@@ -205,12 +279,14 @@ pub fn register(r: &mut Registry) {
     .input(PortSpec::new("h0", StreamType::VectorField, "field of each source at the particles; all inputs add").multi().unit("A/m"))
     .output(PortSpec::new("h", StreamType::VectorField, "total field H at each particle").unit("A/m"))
     .output(PortSpec::new("m", StreamType::VectorField, "magnetization M at each particle").unit("A/m"))
-    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, mean_m_{x,y,z} (A/m), max_h (A/m), direct_sources_per_particle, multipoles_per_particle, m2l_per_group (the fast sum's load)"));
+    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, tree_rebuilt (1 when the tree was built this step), mean_m_{x,y,z} (A/m), max_h (A/m), direct_sources_per_particle, multipoles_per_particle, m2l_per_group (the fast sum's load)"));
     info.params = param_specs();
     r.register_fn(info, |_p, _ctx| {
         Ok(Box::new(MagnetizationNode {
             warm: Vec::new(),
-            warm_h: Vec::new(),
+            older: Vec::new(),
+            sum: None,
+            inner: None,
         }))
     });
 }

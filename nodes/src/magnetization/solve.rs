@@ -6,9 +6,9 @@
 //! so we use conjugate gradients with a Jacobi preconditioner (the paper uses
 //! Gauss–Seidel, which needs particles updated one after another and so does
 //! not fit a fast summation; plain Jacobi diverges on thin layers once χ > 1).
-//! The Langevin law is handled by Picard iteration on the secant
-//! susceptibility χ_i = |M(H_i)|/|H_i| ≤ χ0: each outer step is a linear SPD
-//! solve, warm-started from the last.
+//! The Langevin law is handled by Newton's method on M (each step a linear
+//! SPD solve with the law's tangent, see [`solve`]), warm-started from the
+//! last step.
 
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
@@ -106,11 +106,95 @@ fn psum(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
     parts.iter().sum()
 }
 
-/// Applies A: y = (1/χ_i + 1/3) x − V T x.
+/// dL/dξ = 1/ξ² − 1/sinh²ξ, by its series 1/3 − ξ²/15 + 2ξ⁴/189 for
+/// |ξ| < 0.05 (where the difference cancels).
+pub fn langevin_slope(xi: f64) -> f64 {
+    let a = xi.abs();
+    if a < 0.05 {
+        let x2 = xi * xi;
+        1.0 / 3.0 + x2 * (-1.0 / 15.0 + x2 * 2.0 / 189.0)
+    } else if a > 20.0 {
+        1.0 / (xi * xi)
+    } else {
+        1.0 / (xi * xi) - 1.0 / xi.sinh().powi(2)
+    }
+}
+
+/// The law inverted at one particle: the field H = g(M) at which the law
+/// gives M, and the tangent dg/dM = a I + b m̂m̂ᵀ (a = 1/χ_secant,
+/// b = 1/χ_differential − 1/χ_secant; both χ in the direction of M).
+#[derive(Clone, Copy, Debug, Default)]
+struct Inverse {
+    h: Vec3,
+    a: f32,
+    b: f32,
+    u: Vec3,
+}
+
+impl Inverse {
+    /// G x = a x + b (u·x) u.
+    fn tangent(&self, x: Vec3) -> Vec3 {
+        self.a * x + self.b * self.u.dot(x) * self.u
+    }
+    /// (G + I/3)⁻¹ x, the block-Jacobi preconditioner.
+    fn precondition(&self, x: Vec3) -> Vec3 {
+        let d = self.a + 1.0 / 3.0;
+        (x - (self.b / (d + self.b)) * self.u.dot(x) * self.u) / d
+    }
+}
+
+impl Law {
+    /// H = g(M) and its tangent (see [`Inverse`]). Magnetizations at or
+    /// beyond saturation are taken just below it.
+    fn inverse(&self, m: Vec3) -> Inverse {
+        let md = m.as_dvec3();
+        let len = md.length();
+        match *self {
+            Law::Linear { chi } => Inverse {
+                h: (md / chi).as_vec3(),
+                a: (1.0 / chi) as f32,
+                b: 0.0,
+                u: Vec3::ZERO,
+            },
+            Law::Langevin { chi0, ms } => {
+                if len == 0.0 {
+                    return Inverse {
+                        h: Vec3::ZERO,
+                        a: (1.0 / chi0) as f32,
+                        b: 0.0,
+                        u: Vec3::ZERO,
+                    };
+                }
+                let y = (len / ms).min(1.0 - 1e-9);
+                // L(ξ) = y: Cohen's approximant, then Newton (L is increasing, concave for ξ > 0).
+                let mut xi = y * (3.0 - y * y) / (1.0 - y * y);
+                for _ in 0..4 {
+                    let slope = langevin_slope(xi);
+                    if slope <= 0.0 {
+                        break;
+                    }
+                    xi -= (langevin(xi) - y) / slope;
+                }
+                let h_len = xi * ms / (3.0 * chi0);
+                let chi_s = len / h_len;
+                let chi_d = 3.0 * chi0 * langevin_slope(xi);
+                let u = md / len;
+                Inverse {
+                    h: (u * h_len).as_vec3(),
+                    a: (1.0 / chi_s) as f32,
+                    b: (1.0 / chi_d - 1.0 / chi_s) as f32,
+                    u: u.as_vec3(),
+                }
+            }
+        }
+    }
+}
+
+/// Applies the Newton matrix: y = (G_i + I/3) x − V T x.
 fn apply(
     sum: &mut DipoleSum,
     v: f32,
-    diag: &[f32],
+    inv: &[Inverse],
     x: &[Vec3],
     moments: &mut [Vec3],
     y: &mut [Vec3],
@@ -121,16 +205,29 @@ fn apply(
         .for_each(|(m, x)| *m = *x * v);
     sum.field(moments, y);
     y.par_iter_mut()
-        .zip(x.par_iter().zip(diag.par_iter()))
-        .for_each(|(y, (x, d))| *y = *x * *d - *y);
+        .zip(x.par_iter().zip(inv.par_iter()))
+        .for_each(|(y, (x, g))| *y = g.tangent(*x) + *x / 3.0 - *y);
 }
 
-/// Solves for M given H0 at every particle. `m` holds the warm start and
-/// receives the result; `h` holds an estimate of the total field H (A/m),
-/// used for the first secant susceptibility (last step's H, or H0 − M/3),
-/// and receives H for the returned M.
+/// Solves for M given H0 at every particle by Newton's method on
+/// F(M) = H(M) − g(M) = 0, H(M) = H0 − M/3 + V T M and g the law inverted
+/// (H as a function of M): each step solves the symmetric positive definite
+/// (G + N) ΔM = F(M) (G = dg/dM, N = I/3 − V T) by conjugate gradients with a
+/// block-Jacobi preconditioner. For a linear law this is one CG solve of
+/// (I/χ + N) M = H0. H after a step follows from the CG recurrences, H(M + ΔM)
+/// = H(M) − N ΔM, so a step costs one field evaluation per CG iteration and
+/// only the first step one more for F. `m` holds the warm start and receives
+/// the result; `h` receives H for the returned M (its input is not used).
+///
+/// With `inner`, a cheaper, less accurate sum over the same particles, the
+/// CG products use it and only F(M) at the start uses `sum` (defect
+/// correction): ΔM is then off by about the inner sum's relative error, and
+/// so are H's change N ΔM and the residual estimated after the step. That is
+/// small while ΔM is small against M (a warm start), and the next solve
+/// starts from an accurate F again.
 pub fn solve(
     sum: &mut DipoleSum,
+    mut inner: Option<&mut DipoleSum>,
     law: Law,
     h0: &[Vec3],
     m: &mut [Vec3],
@@ -147,49 +244,56 @@ pub fn solve(
         rep.converged = true;
         return rep;
     }
+    let norm = |x: &[Vec3]| psum(n, |i| x[i].length_squared() as f64).sqrt() / b_norm;
     let mut tmp = vec![Vec3::ZERO; n];
     let mut ax = vec![Vec3::ZERO; n];
     let mut r = vec![Vec3::ZERO; n];
     let mut z = vec![Vec3::ZERO; n];
     let mut p = vec![Vec3::ZERO; n];
-    let mut diag = vec![0f32; n];
-    // Field used for the secant susceptibility; `exact` once it is H(M) for the current M.
-    let mut hcur: Vec<Vec3> = h.to_vec();
-    let mut exact = false;
+    let mut dm = vec![Vec3::ZERO; n];
+    let mut f = vec![Vec3::ZERO; n];
+    let mut inv = vec![Inverse::default(); n];
+    // H(M) for the current M: one evaluation.
+    total_field(sum, v, h0, m, &mut tmp, h);
+    rep.evaluations += 1;
+    let residual = |m: &[Vec3], h: &[Vec3], inv: &mut [Inverse], f: &mut [Vec3]| {
+        inv.par_iter_mut()
+            .zip(f.par_iter_mut())
+            .zip(m.par_iter().zip(h.par_iter()))
+            .for_each(|((g, f), (m, h))| {
+                *g = law.inverse(*m);
+                *f = *h - g.h;
+            });
+        norm(f)
+    };
+    let mut res = residual(m, h, &mut inv, &mut f);
     let max_outer = match law {
         Law::Linear { .. } => 1,
         Law::Langevin { .. } => 50,
     };
-    loop {
+    // The first residual may already do; after a Newton step, within twice the tolerance.
+    let mut limit = s.tolerance;
+    while res > limit && rep.outer < max_outer && rep.evaluations < s.max_iterations {
         rep.outer += 1;
-        diag.par_iter_mut()
-            .zip(hcur.par_iter())
-            .for_each(|(d, hh)| {
-                *d = (1.0 / law.secant_chi(hh.as_dvec3().length()) + 1.0 / 3.0) as f32;
-            });
-        // r = b − A x; once H(M) is known, r = H(M) − M/χ needs no evaluation.
-        if exact {
-            r.par_iter_mut()
-                .zip(hcur.par_iter().zip(m.par_iter().zip(diag.par_iter())))
-                .for_each(|(r, (hh, (mm, d)))| *r = *hh - *mm * (*d - 1.0 / 3.0));
-        } else {
-            apply(sum, v, &diag, m, &mut tmp, &mut ax);
-            rep.evaluations += 1;
-            r.par_iter_mut()
-                .zip(h0.par_iter().zip(ax.par_iter()))
-                .for_each(|(r, (b, a))| *r = *b - *a);
-        }
-        let precond = |z: &mut [Vec3], r: &[Vec3], diag: &[f32]| {
+        limit = 2.0 * s.tolerance;
+        // CG on (G + N) ΔM = F from ΔM = 0.
+        dm.par_iter_mut().for_each(|x| *x = Vec3::ZERO);
+        r.copy_from_slice(&f);
+        let precond = |z: &mut [Vec3], r: &[Vec3], inv: &[Inverse]| {
             z.par_iter_mut()
-                .zip(r.par_iter().zip(diag.par_iter()))
-                .for_each(|(z, (r, d))| *z = *r / *d);
+                .zip(r.par_iter().zip(inv.par_iter()))
+                .for_each(|(z, (r, g))| *z = g.precondition(*r));
         };
-        precond(&mut z, &r, &diag);
+        precond(&mut z, &r, &inv);
         p.copy_from_slice(&z);
         let mut rz = psum(n, |i| r[i].dot(z[i]) as f64);
-        let mut rnorm = psum(n, |i| r[i].length_squared() as f64).sqrt();
-        while rnorm / b_norm > s.tolerance && rep.evaluations < s.max_iterations {
-            apply(sum, v, &diag, &p, &mut tmp, &mut ax);
+        let mut rnorm = res;
+        while rnorm > s.tolerance && rep.evaluations < s.max_iterations {
+            let op = match inner.as_deref_mut() {
+                Some(cheap) => cheap,
+                None => &mut *sum,
+            };
+            apply(op, v, &inv, &p, &mut tmp, &mut ax);
             rep.evaluations += 1;
             let pap = psum(n, |i| p[i].dot(ax[i]) as f64);
             if !(pap > 0.0) {
@@ -197,42 +301,48 @@ pub fn solve(
                 break;
             }
             let alpha = (rz / pap) as f32;
-            m.par_iter_mut()
+            dm.par_iter_mut()
                 .zip(p.par_iter())
                 .for_each(|(x, p)| *x += alpha * *p);
             r.par_iter_mut()
                 .zip(ax.par_iter())
                 .for_each(|(r, a)| *r -= alpha * *a);
-            precond(&mut z, &r, &diag);
+            precond(&mut z, &r, &inv);
             let rz_new = psum(n, |i| r[i].dot(z[i]) as f64);
             let beta = (rz_new / rz) as f32;
             rz = rz_new;
             p.par_iter_mut()
                 .zip(z.par_iter())
                 .for_each(|(p, z)| *p = *z + beta * *p);
-            rnorm = psum(n, |i| r[i].length_squared() as f64).sqrt();
+            rnorm = norm(&r);
         }
-        // H(M) = H0 − M/3 + V T M = r + (1/χ) M, with r = H0 − A M the CG
-        // residual (its recurrence matches the true residual to rounding), so
-        // no further evaluation is needed.
-        h.par_iter_mut()
-            .zip(r.par_iter().zip(m.par_iter().zip(diag.par_iter())))
-            .for_each(|(h, (r, (mm, d)))| *h = *r + *mm * (*d - 1.0 / 3.0));
-        // Residual of the nonlinear equations: M/χ(H) − H, relative to H0.
-        let res = psum(n, |i| {
-            let chi = law.secant_chi(h[i].as_dvec3().length());
-            (m[i].as_dvec3() / chi - h[i].as_dvec3()).length_squared()
-        })
-        .sqrt()
-            / b_norm;
-        rep.residual = res;
-        rep.converged = res <= s.tolerance * 2.0;
-        if rep.converged || rep.outer >= max_outer || rep.evaluations >= s.max_iterations {
-            break;
+        // N ΔM = (G + N) ΔM − G ΔM, and (G + N) ΔM = F − r: into `ax`.
+        ax.par_iter_mut()
+            .zip(f.par_iter().zip(r.par_iter()))
+            .zip(dm.par_iter().zip(inv.par_iter()))
+            .for_each(|((nd, (f, r)), (d, g))| *nd = *f - *r - g.tangent(*d));
+        // Step s ΔM with H = H(M) − s N ΔM (exact: H is linear in M), halved
+        // while it does not lower the residual.
+        let mut step = 1.0f32;
+        let before = res;
+        loop {
+            p.par_iter_mut()
+                .zip(m.par_iter().zip(dm.par_iter()))
+                .for_each(|(t, (m, d))| *t = *m + step * *d);
+            z.par_iter_mut()
+                .zip(h.par_iter().zip(ax.par_iter()))
+                .for_each(|(t, (h, nd))| *t = *h - step * *nd);
+            res = residual(&p, &z, &mut inv, &mut f);
+            if res < before || step < 0.1 {
+                break;
+            }
+            step *= 0.5;
         }
-        hcur.copy_from_slice(h);
-        exact = true;
+        m.copy_from_slice(&p);
+        h.copy_from_slice(&z);
     }
+    rep.residual = res;
+    rep.converged = res <= limit;
     rep
 }
 
@@ -289,5 +399,43 @@ mod tests {
         // No cancellation error near 0: L(ξ)/ξ → 1/3 to full precision.
         assert!((langevin(1e-8) / 1e-8 - 1.0 / 3.0).abs() < 1e-15);
         assert_eq!(law.magnetization(Vec3::ZERO), Vec3::ZERO);
+    }
+
+    #[test]
+    fn inverse_law_returns_the_field_and_its_tangent_matches_finite_differences() {
+        let law = Law::Langevin {
+            chi0: 1.5,
+            ms: 30e3,
+        };
+        for h in [
+            Vec3::new(0.0, 0.0, 1e-3),
+            Vec3::new(300.0, -200.0, 5e3),
+            Vec3::new(0.0, 2e4, 3e4),
+            Vec3::new(1e6, 0.0, 0.0),
+        ] {
+            let m = law.magnetization(h);
+            let inv = law.inverse(m);
+            let e = (inv.h - h).length() / h.length();
+            assert!(e < 1e-4, "h {h}: g(M(h)) = {} (relative error {e})", inv.h);
+            // dg/dM along and across M, against central differences in f64.
+            let md = m.as_dvec3();
+            for dir in [md.normalize(), md.normalize().any_orthonormal_vector()] {
+                let eps = 1e-4 * md.length().max(1.0);
+                let hi = law.inverse((md + dir * eps).as_vec3()).h.as_dvec3();
+                let lo = law.inverse((md - dir * eps).as_vec3()).h.as_dvec3();
+                let fd = (hi - lo) / (2.0 * eps);
+                let an = inv.tangent(dir.as_vec3()).as_dvec3();
+                let rel = (fd - an).length() / an.length();
+                assert!(
+                    rel < 2e-2,
+                    "h {h}, dir {dir}: tangent {an} vs differences {fd}"
+                );
+            }
+        }
+        // The linear law: g(M) = M/χ, tangent I/χ.
+        let lin = Law::Linear { chi: 2.0 };
+        let inv = lin.inverse(Vec3::new(2.0, 4.0, -6.0));
+        assert_eq!(inv.h, Vec3::new(1.0, 2.0, -3.0));
+        assert_eq!(inv.tangent(Vec3::X), Vec3::X * 0.5);
     }
 }

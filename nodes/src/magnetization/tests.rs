@@ -212,7 +212,7 @@ fn layer_above_a_magnet_moves_toward_it_in_a_short_run() {
             },
         );
         let mut h: Vec<Vec3> = h0.iter().zip(&m).map(|(a, b)| *a - *b / 3.0).collect();
-        let rep = solve(&mut sum, law, &h0, &mut m, &mut h, &settings);
+        let rep = solve(&mut sum, None, law, &h0, &mut m, &mut h, &settings);
         assert!(rep.converged, "{rep:?}");
         let f = kelvin_force(
             &pos,
@@ -306,6 +306,7 @@ fn solve_converges_on_a_disordered_compressed_layer_with_high_susceptibility() {
         };
         let rep = solve(
             &mut sum,
+            None,
             Law::Linear { chi: 5.0 },
             &h0,
             &mut m,

@@ -7,7 +7,7 @@
 //! - `Tree`: an octree over the Morton-sorted particles with two kinds of far
 //!   field (Eq. 5's sum is the gradient of a Laplace potential of dipole
 //!   sources). Far away, FMM style ([`super::fmm`]): the tree is cut into
-//!   target groups of at most `GROUP` (64) particles; every target cell (group
+//!   target groups of at most `GROUP` (128) particles; every target cell (group
 //!   or ancestor) gets a local Taylor expansion, its parent's shifted (L2L)
 //!   plus the order-6 expansions (M2L) of the source cells well separated
 //!   from it (r_target + r_cell < θ_L d, θ_L = min(2.5 θ, 0.6)), found by a
@@ -116,9 +116,14 @@ pub struct InteractionCounts {
 }
 
 /// Most particles in a target group (sharing one local expansion). Smaller
-/// groups leave fewer cells to their blocks (M2P) but need more M2L; 64 is
-/// the cheapest on the benchmark layers.
-const GROUP: usize = 64;
+/// groups leave fewer cells to their blocks (M2P) but need more M2L. 64 was
+/// the cheapest on the benchmark's lattice layers, but in a settled fluid the
+/// octree's cells of ~64 particles hold 48–80, and every one over 64 split
+/// into eight groups of ~8, each a half-empty block of 32 lanes with the whole
+/// near field of a full one: 128 keeps those cells whole (settled layer of
+/// the coupled bench, 40,960 particles: 100 against 150–160 ms of CPU per
+/// evaluation, same error; the lattice layer unchanged).
+const GROUP: usize = 128;
 /// Cells with fewer particles get no expansion and are never expanded about a
 /// target (their few M2P evaluations are cheaper than an M2L).
 const Q_MIN: usize = 32;
@@ -163,6 +168,8 @@ pub struct DipoleSum {
     expansions: Vec<Expansion>,
     locals: Vec<Option<Local>>,
     scratch: Vec<Vec3>,
+    /// Sorted positions at the build, for [`DipoleSum::move_to`].
+    built: Vec<Vec3>,
 }
 
 /// Interleaves the low 21 bits of x, y, z.
@@ -214,6 +221,7 @@ impl DipoleSum {
         src.mx = vec![0.0; n];
         src.my = vec![0.0; n];
         src.mz = vec![0.0; n];
+        let built: Vec<Vec3> = order.iter().map(|&i| positions[i as usize]).collect();
         let mut s = DipoleSum {
             method,
             h,
@@ -238,6 +246,7 @@ impl DipoleSum {
             expansions: Vec::new(),
             locals: Vec::new(),
             scratch: vec![Vec3::ZERO; n],
+            built,
         };
         match method {
             Method::Tree { theta, leaf_size } if n > 0 => {
@@ -257,6 +266,42 @@ impl DipoleSum {
             }
         }
         s
+    }
+
+    /// Moves the particles to `positions` (m, same particles in the same
+    /// order as at the build), keeping the tree: its particle order, cells,
+    /// expansion centres and every interaction list. The expansions stay exact
+    /// about any centre, but the acceptance tests of the build were made for
+    /// the old positions, so the sum is as accurate as the build's only while
+    /// particles have moved little against the cell sizes and the smoothing
+    /// radius; the caller rebuilds past that. Returns the largest
+    /// displacement of a particle since the build, m.
+    pub fn move_to(&mut self, positions: &[Vec3]) -> f32 {
+        assert_eq!(positions.len(), self.len());
+        let order = &self.order;
+        let built = &self.built;
+        let s = &mut self.src;
+        s.x.par_iter_mut()
+            .zip(s.y.par_iter_mut().zip(s.z.par_iter_mut()))
+            .zip(built.par_iter())
+            .enumerate()
+            .map(|(k, ((x, (y, z)), b))| {
+                let p = positions[order[k] as usize];
+                (*x, *y, *z) = (p.x, p.y, p.z);
+                (p - *b).length_squared()
+            })
+            .reduce(|| 0.0, f32::max)
+            .sqrt()
+    }
+
+    /// The smoothing radius h, m.
+    pub fn smoothing(&self) -> f32 {
+        self.h
+    }
+
+    /// The summation method.
+    pub fn method(&self) -> Method {
+        self.method
     }
 
     /// Number of particles.

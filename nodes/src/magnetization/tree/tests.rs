@@ -89,3 +89,60 @@ fn coincident_particles_give_finite_fields() {
     d.field(&m, &mut out);
     assert!(out.iter().all(|v| v.is_finite()), "{out:?}");
 }
+
+#[test]
+fn moved_tree_keeps_its_accuracy_for_small_moves_and_loses_it_for_large() {
+    // A jittered layer 1 mm apart; every particle then moves along a smooth
+    // swirl, by up to `amp` (m). The kept tree must match a fresh build's
+    // error against the direct sum while moves are a fraction of a spacing.
+    let mut r = rng(11);
+    let mut pos = Vec::new();
+    for i in 0..24 {
+        for j in 0..24 {
+            for k in 0..6 {
+                let jit = Vec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 2e-4;
+                pos.push(Vec3::new(i as f32, j as f32, k as f32) * 1e-3 + jit);
+            }
+        }
+    }
+    let m: Vec<Vec3> = (0..pos.len())
+        .map(|_| Vec3::new(r() - 0.5, r() - 0.5, 2.0 + r()) * 1e-6)
+        .collect();
+    let method = Method::Tree {
+        theta: 0.18,
+        leaf_size: 24,
+    };
+    let h = 1.5e-3;
+    let error_after = |amp: f32| {
+        let moved: Vec<Vec3> = pos
+            .iter()
+            .map(|p| {
+                let s = (p.x * 300.0).sin() * (p.y * 200.0).cos();
+                *p + Vec3::new(s, -s, 0.5 * s) * amp
+            })
+            .collect();
+        let mut kept = DipoleSum::new(&pos, h, method);
+        let by = kept.move_to(&moved);
+        assert!(
+            by <= amp * 1.5 && by >= amp * 0.5,
+            "moved by {by}, amp {amp}"
+        );
+        let mut fresh = DipoleSum::new(&moved, h, method);
+        let mut direct = DipoleSum::new(&moved, h, Method::Direct);
+        let mut a = vec![Vec3::ZERO; pos.len()];
+        let mut b = vec![Vec3::ZERO; pos.len()];
+        let mut c = vec![Vec3::ZERO; pos.len()];
+        kept.field(&m, &mut a);
+        fresh.field(&m, &mut b);
+        direct.field(&m, &mut c);
+        (rms_rel(&a, &c), rms_rel(&b, &c))
+    };
+    let (kept, fresh) = error_after(3e-4);
+    assert!(
+        kept < 1.5 * fresh + 1e-5,
+        "0.3 mm: kept {kept} vs fresh {fresh}"
+    );
+    // Moved by two spacings the kept lists no longer fit the particles.
+    let (kept, fresh) = error_after(2e-3);
+    assert!(kept > 3.0 * fresh, "2 mm: kept {kept} vs fresh {fresh}");
+}

@@ -109,6 +109,16 @@ impl Cohesion {
         }
     }
 
+    /// The prefactor 32/(π h⁹), 1/m⁹.
+    pub fn k(&self) -> f32 {
+        self.k
+    }
+
+    /// The constant h⁶/64 of the inner branch, m⁶.
+    pub fn c0(&self) -> f32 {
+        self.c
+    }
+
     /// C(r), 1/m³.
     #[inline(always)]
     pub fn c(&self, r: f32) -> f32 {

@@ -404,8 +404,16 @@ impl Chunk {
 }
 
 /// What the neighbour pass computes for each particle besides its list.
+///
+/// `grad_f` and `density` lead, in this order (`repr(C)`): the surface
+/// tension's vector pass reads both of a neighbour as one 16-byte row.
 #[derive(Clone, Copy, Default)]
+#[repr(C)]
 pub struct Local {
+    /// Σ_j V_j ∇W_ij over the fluid neighbours, 1/m: h times it is the
+    /// surface normal of Akinci et al. 2013 (Eq. 5), found with the
+    /// densities instead of in a pass of its own.
+    pub grad_f: Vec3,
     /// ρ_i / ρ0 = Σ_j V_j W_ij (fluid, self included) + Σ_b ψ_b W_ib.
     pub density: f32,
     /// Σ_b ψ_b ∇W_ib (boundary part of the density gradient), 1/m.
@@ -1100,6 +1108,7 @@ fn record<L: Lanes>(
     ch.compression_max = ch.compression_max.max(e);
     let denom = (gsum + 2.0 * gb).dot(gsum + gb) + sq;
     out[i - ch.begin] = Local {
+        grad_f: gsum,
         density: rho,
         grad_b: gb,
         alpha: if denom > 1e-6 { 1.0 / denom } else { 0.0 },

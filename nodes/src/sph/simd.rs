@@ -69,6 +69,29 @@ pub struct SplineConsts {
     pub eps: f32,
 }
 
+/// Coefficients of the full non-pressure pass (viscosity with surface
+/// tension and/or XSPH, `forces::integrate_forces`) as its vector loop
+/// needs them.
+#[derive(Clone, Copy)]
+pub struct TensionConsts {
+    /// Viscosity prefactor 2(d + 2)ν, m²/s.
+    pub visc: f32,
+    /// Akinci cohesion coefficient γ (0: no surface tension), m⁴/(kg·s²).
+    pub gamma: f32,
+    /// Whether XSPH is on (its sum is found only then).
+    pub xsph: bool,
+    /// Support radius h and 1/h, m and 1/m.
+    pub h: f32,
+    pub inv_h: f32,
+    /// The cubic spline's 8/(π h³), 1/m³.
+    pub w_k: f32,
+    /// The cohesion kernel's 32/(π h⁹) and h⁶/64 (`kernel::Cohesion`).
+    pub c_k: f32,
+    pub c_c: f32,
+    /// Particle mass ρ0 V, kg.
+    pub mass: f32,
+}
+
 /// The vector loops of one instruction set ([`Avx512`], [`Avx2`]), so the
 /// chunk loops that call them are written once and compiled per set inside
 /// a `#[target_feature]` function of that set (where these inline). The
@@ -1092,9 +1115,9 @@ mod x86 {
 /// (`maskload` reads only those), and the filters compact their hits with
 /// a permutation looked up from the hit bits ([`COMPACT`]).
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::super::neighbors::{CV_MAX, Chunk, Index, Pairs};
-    use super::{Hits, IndexOut, SplineConsts};
+pub(crate) mod avx2 {
+    use super::super::neighbors::{CV_MAX, Chunk, Index, Local, Pairs};
+    use super::{Hits, IndexOut, SplineConsts, TensionConsts};
     use glam::Vec3;
     use half::f16;
     use std::arch::x86_64::*;
@@ -2240,6 +2263,176 @@ mod avx2 {
             });
             let [ax, ay, az, px, py, pz, rate, _] = hsum8([ax, ay, az, px, py, pz, rate, z]);
             (Vec3::new(ax, ay, az), Vec3::new(px, py, pz), rate)
+        }
+    }
+
+    /// Eight 16-byte rows at `p + stride · j` (in floats) as four vectors of
+    /// components (a 4 × 4 transpose per 128-bit half, see [`rows3`]).
+    ///
+    /// # Safety
+    /// AVX as the caller runs; every 16 bytes from `p.add(stride * j)` are readable.
+    #[inline(always)]
+    unsafe fn rows4(
+        p: *const f32,
+        stride: usize,
+        j: &[usize; 8],
+    ) -> (__m256, __m256, __m256, __m256) {
+        // SAFETY: as the caller promises.
+        unsafe {
+            let row = |l: usize| _mm_loadu_ps(p.add(stride * j[l]));
+            let r0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(0)), row(4));
+            let r1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(1)), row(5));
+            let r2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(2)), row(6));
+            let r3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(3)), row(7));
+            let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(r0, r1));
+            let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(r0, r1));
+            let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(r2, r3));
+            let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(r2, r3));
+            (
+                _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2)),
+                _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2)),
+                _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3)),
+                _mm256_castpd_ps(_mm256_unpackhi_pd(t1, t3)),
+            )
+        }
+    }
+
+    /// The pair sums of `forces::integrate_forces`' full loop (viscosity,
+    /// the fused pressure warm start if `kk` is not empty, the density rate,
+    /// and XSPH and surface tension as `c` asks) over one particle's list,
+    /// 8 pairs at a time, with neighbour positions, velocities and
+    /// (Σ V∇W, density) read as rows. Returns (Σ of the pair accelerations
+    /// visc·a_visc − a_pressure + γ·a_tension, m/s²; the XSPH sum
+    /// Σ (v_j − v_i) W_ij, m/s⁴; the density rate, 1/s); the rate in the
+    /// operations and lane order of [`density_rate`], so bitwise its value.
+    ///
+    /// Not a `target_feature` function, so that it inlines into its pass.
+    ///
+    /// # Safety
+    /// AVX2, FMA, F16C and POPCNT (see `simd::isa`), run inside a function
+    /// compiled for them; every index of the list lies below `p.hi`, and
+    /// `p.hi` < `v.len()` = `x.len()` = `local.len()` (= `kk.len()` unless empty).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn tension_sum(
+        p: Pairs<'_>,
+        x: &[Vec3],
+        v: &[Vec3],
+        local: &[Local],
+        kk: &[f32],
+        i: usize,
+        ki: f32,
+        c: &TensionConsts,
+    ) -> (Vec3, Vec3, f32) {
+        let n = p.len();
+        assert!(p.padded(), "pair arrays without their padding");
+        assert!((p.hi as usize) < v.len() && v.len() == x.len() && x.len() == local.len());
+        let warm = !kk.is_empty();
+        let tension = c.gamma != 0.0;
+        let (xi, vi, li) = (x[i], v[i], local[i]);
+        // SAFETY: AVX2 as the caller runs; the indices read as `indices`
+        // requires, the pairs in whole blocks inside the padded arrays
+        // (checked above); rows of x, v and local at indices below `p.hi`
+        // < their length (checked), so element j + 1 exists for `rows3`,
+        // and a `Local` row (grad_f, density) is its first 16 bytes.
+        unsafe {
+            let set = |a: f32| _mm256_set1_ps(a);
+            let (vx, vy, vz) = (set(vi.x), set(vi.y), set(vi.z));
+            let (px, py, pz) = (set(xi.x), set(xi.y), set(xi.z));
+            let (nx, ny, nz) = (
+                set(c.h * li.grad_f.x),
+                set(c.h * li.grad_f.y),
+                set(c.h * li.grad_f.z),
+            );
+            let (vh, rho_i, vki) = (set(c.h), set(li.density), set(ki));
+            let (visc, gamma, mass) = (set(c.visc), set(c.gamma), set(c.mass));
+            let (inv_h, wk, ck, cc) = (set(c.inv_h), set(c.w_k), set(c.c_k), set(c.c_c));
+            let (one, two, half, six) = (set(1.0), set(2.0), set(0.5), set(6.0));
+            let tiny = set(1e-12);
+            let z = _mm256_setzero_ps();
+            let (mut ax, mut ay, mut az) = (z, z, z);
+            let (mut sx, mut sy, mut sz) = (z, z, z);
+            let mut rate = z;
+            let lstride = std::mem::size_of::<Local>() / 4;
+            by_index!(p, |idx, base| {
+                let vb = (v.as_ptr() as *const f32).add(3 * base);
+                let xb = (x.as_ptr() as *const f32).add(3 * base);
+                let lb = (local.as_ptr() as *const f32).add(lstride * base);
+                // Not dereferenced unless `warm` (then `kk` covers the list).
+                let kb = kk.as_ptr().wrapping_add(base);
+                blocks(
+                    n,
+                    #[inline(always)]
+                    |k, mask| {
+                        let js = idx.at(k);
+                        let (ux, uy, uz) = rows3(vb, &js);
+                        let (gx, gy, gz) = (half8(p.gx, k), half8(p.gy, k), half8(p.gz, k));
+                        let cv = half8(p.cv, k);
+                        let vg = keep(rate_terms(vx, vy, vz, ux, uy, uz, gx, gy, gz), mask);
+                        rate = _mm256_add_ps(rate, vg);
+                        // Viscosity minus the warm start's pressure, both along g.
+                        let mut f = _mm256_mul_ps(_mm256_mul_ps(vg, cv), visc);
+                        if warm {
+                            let s = keep(_mm256_add_ps(vki, scalars_at(kb, &js)), mask);
+                            f = _mm256_sub_ps(f, s);
+                        }
+                        ax = _mm256_fmadd_ps(gx, f, ax);
+                        ay = _mm256_fmadd_ps(gy, f, ay);
+                        az = _mm256_fmadd_ps(gz, f, az);
+                        if !(c.xsph || tension) {
+                            return;
+                        }
+                        let (qx, qy, qz) = rows3(xb, &js);
+                        let (dx, dy, dz) = (
+                            _mm256_sub_ps(px, qx),
+                            _mm256_sub_ps(py, qy),
+                            _mm256_sub_ps(pz, qz),
+                        );
+                        let r = _mm256_sqrt_ps(sq3(dx, dy, dz));
+                        if c.xsph {
+                            // W(r): k(6q²(q − 1) + 1) for q ≤ 1/2, 2k(1 − q)³ beyond.
+                            let q = _mm256_mul_ps(r, inv_h);
+                            let a = _mm256_sub_ps(one, q);
+                            let near = _mm256_fmadd_ps(
+                                _mm256_mul_ps(six, _mm256_mul_ps(q, q)),
+                                _mm256_sub_ps(q, one),
+                                one,
+                            );
+                            let far = _mm256_mul_ps(two, _mm256_mul_ps(_mm256_mul_ps(a, a), a));
+                            let w =
+                                _mm256_blendv_ps(far, near, _mm256_cmp_ps::<_CMP_LE_OQ>(q, half));
+                            let w = keep(_mm256_mul_ps(wk, w), mask);
+                            // Σ (v_j − v_i) W_ij.
+                            sx = _mm256_fmadd_ps(_mm256_sub_ps(ux, vx), w, sx);
+                            sy = _mm256_fmadd_ps(_mm256_sub_ps(uy, vy), w, sy);
+                            sz = _mm256_fmadd_ps(_mm256_sub_ps(uz, vz), w, sz);
+                        }
+                        if tension {
+                            let (mx, my, mz, rho_j) = rows4(lb, lstride, &js);
+                            // K_ij = 2ρ0/(ρ_i + ρ_j) (densities as ratios).
+                            let kij = _mm256_div_ps(two, _mm256_add_ps(rho_i, rho_j));
+                            // C(r) = k((h − r) r)³ beyond h/2, k(2((h − r) r)³ − h⁶/64) within.
+                            let hr = _mm256_mul_ps(_mm256_sub_ps(vh, r), r);
+                            let hr3 = _mm256_mul_ps(_mm256_mul_ps(hr, hr), hr);
+                            let inner = _mm256_fmsub_ps(two, hr3, cc);
+                            let far = _mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_add_ps(r, r), vh);
+                            let cr = _mm256_mul_ps(ck, _mm256_blendv_ps(inner, hr3, far));
+                            let cr = _mm256_and_ps(cr, _mm256_cmp_ps::<_CMP_GT_OQ>(r, z));
+                            // Cohesion m C(r) x_ij/r and curvature n_i − n_j (n = h Σ V∇W).
+                            let s = _mm256_div_ps(_mm256_mul_ps(mass, cr), _mm256_max_ps(r, tiny));
+                            let t = keep(_mm256_mul_ps(kij, gamma), mask);
+                            let tx = _mm256_fmadd_ps(dx, s, _mm256_fnmadd_ps(vh, mx, nx));
+                            let ty = _mm256_fmadd_ps(dy, s, _mm256_fnmadd_ps(vh, my, ny));
+                            let tz = _mm256_fmadd_ps(dz, s, _mm256_fnmadd_ps(vh, mz, nz));
+                            ax = _mm256_fnmadd_ps(tx, t, ax);
+                            ay = _mm256_fnmadd_ps(ty, t, ay);
+                            az = _mm256_fnmadd_ps(tz, t, az);
+                        }
+                    },
+                )
+            });
+            let [ax, ay, az, sx, sy, sz, rate, _] = hsum8([ax, ay, az, sx, sy, sz, rate, z]);
+            (Vec3::new(ax, ay, az), Vec3::new(sx, sy, sz), rate)
         }
     }
 }

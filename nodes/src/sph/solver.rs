@@ -6,7 +6,7 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::boundary::Container;
-use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces, normals};
+use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
     Around, BoundarySet, CellIndex, Chunk, Grid, Local, Soa, WarmStart, build_lists, cell_keys,
@@ -155,7 +155,6 @@ pub struct Solver {
     perm: Vec<u32>,
     chunks: Vec<Chunk>,
     local: Vec<Local>,
-    normals: Vec<Vec3>,
     ext: Vec<Vec3>,
     tmp3: Vec<Vec3>,
     tmp3b: Vec<Vec3>,
@@ -220,7 +219,6 @@ impl Solver {
             perm: vec![],
             chunks: vec![],
             local: vec![],
-            normals: vec![],
             ext: vec![],
             tmp3: vec![],
             tmp3b: vec![],
@@ -428,20 +426,13 @@ impl Solver {
         };
         self.tmp3.resize(n, Vec3::ZERO);
         let warm: &[f32] = if fused_warm { &self.kd } else { &[] };
-        // Surface normals (for surface tension) depend on the positions only:
-        // found before the divergence solve, whose last check may carry the
-        // forces' pass.
-        if gamma > 0.0 {
-            self.normals.resize(n, Vec3::ZERO);
-            normals(&self.chunks, self.kernel.h(), &mut self.normals);
-        } else {
-            self.normals.clear();
-        }
+        // The surface normals of the surface tension come with the lists
+        // (`Local::grad_f`).
         let (chunks, local, x, kernel) = (&self.chunks, &self.local, &self.x, &self.kernel);
-        let (normals_, ext) = (&self.normals, &self.ext);
+        let ext = &self.ext;
         let forces = |v: &[Vec3], out: &mut [Vec3], rates: Option<&mut [f32]>| {
             integrate_forces(
-                chunks, local, x, v, normals_, ext, cohesion, kernel, &fs, warm, dt, out, rates,
+                chunks, local, x, v, ext, cohesion, kernel, &fs, warm, dt, out, rates,
             )
         };
         // The forces' pass reads the velocities the divergence solve leaves:

@@ -258,6 +258,18 @@ pub struct SolveSettings {
 /// build for the divergence solve, the non-pressure forces for the density
 /// solve): the applied pressure depends only on k and the pairs, not on v,
 /// so it commutes with that pass and saves one pass.
+///
+/// Why not more, though the density solve rebuilds the other half every
+/// substep (8.5 iterations per step in a 10-particle-deep layer at 1 mm and
+/// 1 ms, where one step of gravity compresses the bottom by 1 %, against
+/// ~1 per substep in the dam break): measured 2026-12-19 on that layer,
+/// 0.7 / 0.85 / 0.95 for the density solve gave 6.6 / 4.5 / 2.8 iterations,
+/// but the resting water column's test fails from 0.8 (particles faster
+/// than 0.25 m/s) and the dam break and droplet tests at 0.9; the whole
+/// stiffness with up to half of it released in the first iteration where
+/// the prediction expands (2.2 iterations) threw the dam break's first
+/// particles at 4.5 instead of 1.4 m/s and failed the column as well;
+/// releasing in every iteration (a two-sided Jacobi) diverged.
 pub const WARM_START: f32 = 0.5;
 
 impl Dfsph {

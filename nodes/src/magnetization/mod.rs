@@ -157,9 +157,10 @@ impl Node for MagnetizationNode {
             volume,
         };
         // Time coherence: the trees, their cells and interaction lists are
-        // kept while particles move little (measured: reused for 5 steps of
-        // the coupled bench, up to 0.76 spacings, the sum's error is
-        // unchanged; at 0.96 it grows by a third).
+        // kept while particles move little (measured on recorded steps of the
+        // coupled bench: reused over 5 steps, up to 0.76 spacings, the sum's
+        // error is unchanged, at 0.96 it grows by a third; the bench's H error
+        // is the same with 0.5 and 0.75, which rebuilds every 4–5 steps).
         let rebuild_at = (p.f64("rebuild_distance") * volume.cbrt()) as f32;
         let method = method_from(p);
         let positions = &particles.positions;
@@ -263,7 +264,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("theta", "", 0.18, "opening angle of the tree, the accuracy parameter: a cell of radius b is used as a multipole at distance d from a block when b < θ d, and expanded about a target cell when the two radii add to less than min(2.5 θ, 0.6) d; relative RMS error of the particle field ≈ 0.1·θ³ (below 0.15·θ³)").positive().max(1.0).constant(),
         ParamSpec::int("leaf_size", "", 24, "most particles in an octree leaf (24: cheapest on a settled layer; leaves are summed directly or as one multipole)").min(1.0).max(4096.0),
         ParamSpec::float("inner_theta", "", 0.5, "opening angle of the cheaper tree that the solve's CG products use, only the residual at each Newton step using the accurate one (defect correction: the correction is off by that tree's error, ~2e-2 at 0.5, times its own small size); at or below `theta`, every product uses the accurate tree").min(0.0).max(1.0).constant(),
-        ParamSpec::float("rebuild_distance", "", 0.5, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),
+        ParamSpec::float("rebuild_distance", "", 0.75, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),
         ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is 3–6e-4 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
     ]

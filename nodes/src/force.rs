@@ -25,87 +25,8 @@ use ferroflow_engine::prelude::*;
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 
+use crate::isa::{Isa, isa};
 use crate::magnets::MU0;
-
-/// A uniform grid of particle indices for fixed-radius neighbour queries.
-pub struct Grid {
-    cell: f32,
-    origin: Vec3,
-    dims: [usize; 3],
-    starts: Vec<u32>,
-    items: Vec<u32>,
-}
-
-impl Grid {
-    /// Bins `positions` in cells of at least `radius` (m).
-    pub fn new(positions: &[Vec3], radius: f32) -> Grid {
-        let n = positions.len().max(1);
-        let (lo, hi) = positions.iter().fold(
-            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
-            |(a, b), p| (a.min(*p), b.max(*p)),
-        );
-        let (lo, hi) = if positions.is_empty() {
-            (Vec3::ZERO, Vec3::ZERO)
-        } else {
-            (lo, hi)
-        };
-        let ext = (hi - lo).max(Vec3::splat(radius));
-        // Never more than ~8 cells per particle (scattered particles).
-        let min_cell = (ext.element_product() / (8.0 * n as f32)).cbrt();
-        let cell = radius.max(min_cell).max(f32::MIN_POSITIVE);
-        let d = (ext / cell).floor() + Vec3::ONE;
-        let dims = [d.x as usize, d.y as usize, d.z as usize];
-        let mut g = Grid {
-            cell,
-            origin: lo,
-            dims,
-            starts: vec![0; dims[0] * dims[1] * dims[2] + 1],
-            items: vec![0; positions.len()],
-        };
-        let keys: Vec<usize> = positions.iter().map(|p| g.key(g.coords(*p))).collect();
-        for &k in &keys {
-            g.starts[k + 1] += 1;
-        }
-        for i in 1..g.starts.len() {
-            g.starts[i] += g.starts[i - 1];
-        }
-        let mut fill = g.starts.clone();
-        for (i, &k) in keys.iter().enumerate() {
-            g.items[fill[k] as usize] = i as u32;
-            fill[k] += 1;
-        }
-        g
-    }
-
-    fn coords(&self, p: Vec3) -> [usize; 3] {
-        let c = ((p - self.origin) / self.cell).floor().max(Vec3::ZERO);
-        [
-            (c.x as usize).min(self.dims[0] - 1),
-            (c.y as usize).min(self.dims[1] - 1),
-            (c.z as usize).min(self.dims[2] - 1),
-        ]
-    }
-
-    fn key(&self, c: [usize; 3]) -> usize {
-        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
-    }
-
-    /// Calls `f(j)` for every indexed particle within one cell of `p` (a superset of radius).
-    pub fn for_near(&self, p: Vec3, mut f: impl FnMut(usize)) {
-        let c = self.coords(p);
-        let r = |i: usize, d: usize| i.saturating_sub(1)..(i + 2).min(d);
-        for z in r(c[2], self.dims[2]) {
-            for y in r(c[1], self.dims[1]) {
-                for x in r(c[0], self.dims[0]) {
-                    let k = self.key([x, y, z]);
-                    for &j in &self.items[self.starts[k] as usize..self.starts[k + 1] as usize] {
-                        f(j as usize);
-                    }
-                }
-            }
-        }
-    }
-}
 
 /// Settings of the force computation.
 #[derive(Clone, Copy, Debug)]
@@ -116,8 +37,381 @@ pub struct ForceSettings {
     pub correct: bool,
 }
 
+/// Lanes of the AVX2 loops; the sorted SoA arrays carry this many padding
+/// entries so that a full-width load at the end of a run stays in bounds.
+const LANES: usize = 8;
+
+/// Sub-cells per column cell along x: a particle's neighbour window along
+/// x is its own sub-cell and [`SUB`] on either side, 2h + h/8 instead of
+/// the 3h of three whole cells.
+const SUB: usize = 8;
+
+/// Sorted particles per parallel task (big enough to amortize a task, small
+/// enough that both cores stay busy to the end).
+const CHUNK: usize = 512;
+
+/// The particles binned for one force pass: columns of side ≥ h across y
+/// and z, each cut into sub-cells of side/[`SUB`] along x, numbered x fastest,
+/// so the particles within ±h of x in one column are one contiguous run of
+/// the sorted arrays. A particle's neighbours are then at most 9 runs.
+/// Sorted by a stable counting sort, so a particle's neighbours, and the
+/// order its sums visit them in, do not depend on the thread count.
+struct Binned {
+    /// Positions and volumes in sorted order, SoA (the neighbour filter
+    /// reads 8 candidates at a time), [`LANES`] zeros of padding.
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    v: Vec<f32>,
+    /// Per sorted slot `[x, y, z, 0, Hx, Hy, Hz, 0]`: one 32-byte load gives
+    /// a neighbour's offset and field difference.
+    rec: Vec<[f32; 8]>,
+    /// Sorted slot → particle index.
+    order: Vec<u32>,
+    /// Particle index → sorted slot.
+    slot: Vec<u32>,
+    /// First slot of each sub-cell (and one past the last), sub-cells numbered
+    /// ((column z · ny + column y) · nsx + sub-cell x).
+    starts: Vec<u32>,
+    lo: Vec3,
+    /// Inverse of the column side across y and z (the side ≥ the search reach), 1/m.
+    inv_side: f32,
+    /// Inverse of the sub-cell side along x, 1/m.
+    inv_sub: f32,
+    ny: usize,
+    nz: usize,
+    nsx: usize,
+}
+
+impl Binned {
+    fn new(positions: &[Vec3], volumes: &[f32], h: &[Vec3], reach: f32) -> Binned {
+        let n = positions.len();
+        let empty = || (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        let (lo, hi) = positions
+            .par_iter()
+            .fold(empty, |(a, b), p| (a.min(*p), b.max(*p)))
+            .reduce(empty, |(a, b), (c, d)| (a.min(c), b.max(d)));
+        let (lo, hi) = if n == 0 { (Vec3::ZERO, Vec3::ZERO) } else { (lo, hi) };
+        let ext = (hi - lo).max(Vec3::splat(reach));
+        // Never more than ~8 sub-cells per particle (scattered particles):
+        // SUB · ext³/side³ ≤ 8 n.
+        let min_side = (SUB as f32 * ext.element_product() / (8.0 * n.max(1) as f32)).cbrt();
+        // 1/side rounded may make the effective side an ulp short of `reach`:
+        // the reach already has a margin of 1e-4 for that.
+        let side = reach.max(min_side).max(f32::MIN_POSITIVE);
+        let (inv_side, inv_sub) = (1.0 / side, SUB as f32 / side);
+        let count = |e: f32, inv: f32| (e * inv) as usize + 1;
+        let (ny, nz, nsx) = (count(ext.y, inv_side), count(ext.z, inv_side), count(ext.x, inv_sub));
+        let mut b = Binned {
+            x: Vec::new(),
+            y: Vec::new(),
+            z: Vec::new(),
+            v: Vec::new(),
+            rec: Vec::new(),
+            order: vec![0; n],
+            slot: vec![0; n],
+            starts: vec![0; ny * nz * nsx + 1],
+            lo,
+            inv_side,
+            inv_sub,
+            ny,
+            nz,
+            nsx,
+        };
+        let keys: Vec<u32> = positions
+            .par_iter()
+            .map(|p| {
+                let (cy, cz) = b.column(*p);
+                ((cz * ny + cy) * nsx + b.sub_cell(p.x)) as u32
+            })
+            .collect();
+        for &k in &keys {
+            b.starts[k as usize + 1] += 1;
+        }
+        for i in 1..b.starts.len() {
+            b.starts[i] += b.starts[i - 1];
+        }
+        let mut fill = b.starts.clone();
+        for (i, &k) in keys.iter().enumerate() {
+            let s = fill[k as usize];
+            fill[k as usize] += 1;
+            b.order[s as usize] = i as u32;
+            b.slot[i] = s;
+        }
+        let gather = |f: &(dyn Fn(usize) -> f32 + Sync)| -> Vec<f32> {
+            let mut out = Vec::with_capacity(n + LANES);
+            b.order.par_iter().map(|&i| f(i as usize)).collect_into_vec(&mut out);
+            out.extend_from_slice(&[0.0; LANES]);
+            out
+        };
+        b.x = gather(&|i| positions[i].x);
+        b.y = gather(&|i| positions[i].y);
+        b.z = gather(&|i| positions[i].z);
+        b.v = gather(&|i| volumes[i]);
+        b.rec = b
+            .order
+            .par_iter()
+            .map(|&i| {
+                let (p, f) = (positions[i as usize], h[i as usize]);
+                [p.x, p.y, p.z, 0.0, f.x, f.y, f.z, 0.0]
+            })
+            .collect();
+        b
+    }
+
+    /// Column (y, z) of a position, clamped to the grid (the saturating
+    /// float → int cast floors every coordinate ≥ 0 and sends the rest to 0).
+    fn column(&self, p: Vec3) -> (usize, usize) {
+        let c = |v: f32, lo: f32, n: usize| (((v - lo) * self.inv_side) as usize).min(n - 1);
+        (c(p.y, self.lo.y, self.ny), c(p.z, self.lo.z, self.nz))
+    }
+
+    /// Sub-cell along x of coordinate `x`, clamped to the grid.
+    fn sub_cell(&self, x: f32) -> usize {
+        (((x - self.lo.x) * self.inv_sub) as usize).min(self.nsx - 1)
+    }
+
+    /// The slot ranges that hold every particle within `reach` of slot `k`
+    /// (and some a little farther): per column of the 3 × 3 around its own,
+    /// the sub-cells from [`SUB`] before its own to [`SUB`] after, which
+    /// cover x ± reach. Fixed order: z, then y, then x. Returns how many of
+    /// `runs` it filled.
+    fn runs(&self, k: usize, runs: &mut [(u32, u32); 9]) -> usize {
+        let p = Vec3::new(self.x[k], self.y[k], self.z[k]);
+        let (cy, cz) = self.column(p);
+        let c = self.sub_cell(p.x);
+        let (a, b) = (c.saturating_sub(SUB), (c + SUB + 1).min(self.nsx));
+        let mut n = 0;
+        for z in cz.saturating_sub(1)..(cz + 2).min(self.nz) {
+            for y in cy.saturating_sub(1)..(cy + 2).min(self.ny) {
+                let base = (z * self.ny + y) * self.nsx;
+                let (lo, hi) = (self.starts[base + a], self.starts[base + b]);
+                runs[n] = (lo, hi);
+                n += (lo < hi) as usize;
+            }
+        }
+        n
+    }
+}
+
+/// The 15 neighbour sums of one particle i, over j with s = V_j (1 − r²/h²)²
+/// (zero beyond h), e = x_j − x_i, dH = H_j − H_i:
+/// `[Σ s eₐe_b for ab = xx xy xz yy yz zz, Σ s eₐ dH_b for ab = xx xy xz yx … zz]`.
+type Sums = [f32; 15];
+
+/// Per-task scratch of the neighbour filter: the slots within h of the
+/// current particle and their weights s, in visiting order.
+#[derive(Default)]
+struct Hits {
+    slot: Vec<u32>,
+    w: Vec<f32>,
+}
+
+impl Hits {
+    /// Room for every candidate of `runs` plus a full vector of slack.
+    fn reserve(&mut self, runs: &[(u32, u32)]) {
+        let need = runs.iter().map(|(a, b)| (b - a) as usize).sum::<usize>() + LANES;
+        if self.slot.len() < need {
+            self.slot.resize(need, 0);
+            self.w.resize(need, 0.0);
+        }
+    }
+}
+
+/// [`Sums`] in plain code: a branch-free filter that keeps the slots within
+/// h, then the sums over those, one neighbour at a time.
+fn sums_scalar(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut Hits) -> Sums {
+    hits.reserve(runs);
+    let (xi, yi, zi) = (b.x[k], b.y[k], b.z[k]);
+    let mut n = 0;
+    for &(lo, hi) in runs {
+        for j in lo as usize..hi as usize {
+            let (ex, ey, ez) = (b.x[j] - xi, b.y[j] - yi, b.z[j] - zi);
+            let q = 1.0 - (ex * ex + ey * ey + ez * ez) * inv_h2;
+            hits.slot[n] = j as u32;
+            hits.w[n] = q * q * b.v[j];
+            n += (q > 0.0) as usize;
+        }
+    }
+    let ri = b.rec[k];
+    let mut s = [0.0f32; 15];
+    for (&j, &w) in hits.slot[..n].iter().zip(&hits.w[..n]) {
+        let r = b.rec[j as usize];
+        let (ex, ey, ez) = (r[0] - ri[0], r[1] - ri[1], r[2] - ri[2]);
+        let (dx, dy, dz) = (r[4] - ri[4], r[5] - ri[5], r[6] - ri[6]);
+        let (wx, wy, wz) = (w * ex, w * ey, w * ez);
+        s[0] += wx * ex;
+        s[1] += wx * ey;
+        s[2] += wx * ez;
+        s[3] += wy * ey;
+        s[4] += wy * ez;
+        s[5] += wz * ez;
+        s[6] += wx * dx;
+        s[7] += wx * dy;
+        s[8] += wx * dz;
+        s[9] += wy * dx;
+        s[10] += wy * dy;
+        s[11] += wy * dz;
+        s[12] += wz * dx;
+        s[13] += wz * dy;
+        s[14] += wz * dz;
+    }
+    s
+}
+
+/// For each 8-bit lane mask, the indices of its set lanes in order, then
+/// zeros: a lane permutation with it packs the set lanes to the front.
+#[cfg(target_arch = "x86_64")]
+const PACK: [[i32; 8]; 256] = {
+    let mut t = [[0i32; 8]; 256];
+    let mut m = 0;
+    while m < 256 {
+        let (mut n, mut l) = (0, 0);
+        while l < 8 {
+            if (m >> l) & 1 == 1 {
+                t[m][n] = l as i32;
+                n += 1;
+            }
+            l += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
+/// [`Sums`] with AVX2 + FMA. The filter tests 8 consecutive slots of a run
+/// at once and packs the ones within h (slot and weight) to the front of
+/// the hit list; most candidates of the 9 runs are farther than h, so the
+/// sums then run over hits only: per hit one 32-byte record load gives
+/// (e, dH), and three FMAs of eₐ·(w e, w dH) add a row of L and of G (two
+/// sets of accumulators alternate to hide the FMA latency; they are added
+/// at the end in a fixed order).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut Hits) -> Sums {
+    use std::arch::x86_64::*;
+    hits.reserve(runs);
+    let n = b.v.len() - LANES;
+    let xi = _mm256_set1_ps(b.x[k]);
+    let yi = _mm256_set1_ps(b.y[k]);
+    let zi = _mm256_set1_ps(b.z[k]);
+    let vinv_h2 = _mm256_set1_ps(inv_h2);
+    let one = _mm256_set1_ps(1.0);
+    let zero = _mm256_setzero_ps();
+    let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let mut count = 0usize;
+    for &(lo, hi) in runs {
+        let (mut j, hi) = (lo as usize, hi as usize);
+        while j < hi {
+            debug_assert!(j < n);
+            macro_rules! ld {
+                // SAFETY: j < hi ≤ n and the SoA arrays hold n + LANES floats.
+                ($a:expr) => {
+                    unsafe { _mm256_loadu_ps($a.as_ptr().add(j)) }
+                };
+            }
+            let ex = _mm256_sub_ps(ld!(b.x), xi);
+            let ey = _mm256_sub_ps(ld!(b.y), yi);
+            let ez = _mm256_sub_ps(ld!(b.z), zi);
+            let r2 = _mm256_fmadd_ps(ez, ez, _mm256_fmadd_ps(ey, ey, _mm256_mul_ps(ex, ex)));
+            let q = _mm256_fnmadd_ps(r2, vinv_h2, one);
+            let mut live = _mm256_cmp_ps::<_CMP_GT_OQ>(q, zero);
+            if hi - j < LANES {
+                let tail = _mm256_cmpgt_epi32(_mm256_set1_epi32((hi - j) as i32), iota);
+                live = _mm256_and_ps(live, _mm256_castsi256_ps(tail));
+            }
+            // No branch on an empty mask: most vectors have a hit, and the
+            // branch mispredicted often.
+            let bits = _mm256_movemask_ps(live) as usize;
+            let w = _mm256_mul_ps(_mm256_mul_ps(q, q), ld!(b.v));
+            // SAFETY: PACK has 256 rows of 8 i32.
+            let perm = unsafe { _mm256_loadu_si256(PACK[bits].as_ptr().cast()) };
+            let slots = _mm256_add_epi32(_mm256_set1_epi32(j as i32), iota);
+            // SAFETY: count + 8 ≤ the candidates so far + LANES ≤ the
+            // lists' length (`reserve`).
+            unsafe {
+                _mm256_storeu_si256(
+                    hits.slot.as_mut_ptr().add(count).cast(),
+                    _mm256_permutevar8x32_epi32(slots, perm),
+                );
+                _mm256_storeu_ps(hits.w.as_mut_ptr().add(count), _mm256_permutevar8x32_ps(w, perm));
+            }
+            count += bits.count_ones() as usize;
+            j += LANES;
+        }
+    }
+    // SAFETY: k < n, a record is 8 floats.
+    let ri = unsafe { _mm256_loadu_ps(b.rec[k].as_ptr()) };
+    let mut acc = [zero; 6];
+    let mut t = 0;
+    macro_rules! hit {
+        ($t:expr, $a:expr) => {{
+            let j = hits.slot[$t] as usize;
+            let r = &b.rec[j];
+            // SAFETY: a record is 8 floats.
+            let d = _mm256_sub_ps(unsafe { _mm256_loadu_ps(r.as_ptr()) }, ri);
+            let wd = _mm256_mul_ps(_mm256_set1_ps(hits.w[$t]), d);
+            let ex = _mm256_sub_ps(_mm256_set1_ps(r[0]), xi);
+            let ey = _mm256_sub_ps(_mm256_set1_ps(r[1]), yi);
+            let ez = _mm256_sub_ps(_mm256_set1_ps(r[2]), zi);
+            acc[$a] = _mm256_fmadd_ps(ex, wd, acc[$a]);
+            acc[$a + 1] = _mm256_fmadd_ps(ey, wd, acc[$a + 1]);
+            acc[$a + 2] = _mm256_fmadd_ps(ez, wd, acc[$a + 2]);
+        }};
+    }
+    while t + 2 <= count {
+        hit!(t, 0);
+        hit!(t + 1, 3);
+        t += 2;
+    }
+    if t < count {
+        hit!(t, 0);
+    }
+    let mut rows = [[0.0f32; 8]; 3];
+    for (a, row) in rows.iter_mut().enumerate() {
+        // SAFETY: a row is 8 floats.
+        unsafe { _mm256_storeu_ps(row.as_mut_ptr(), _mm256_add_ps(acc[a], acc[a + 3])) };
+    }
+    let [x, y, z] = rows;
+    [
+        x[0], x[1], x[2], y[1], y[2], z[2], // L: e e
+        x[4], x[5], x[6], y[4], y[5], y[6], z[4], z[5], z[6], // G: e dH
+    ]
+}
+
+/// μ0 J_sym M from one particle's [`Sums`]; `k` = 945/(32π h⁵) turns them
+/// into L and G of the poly6 gradient (Eq. 8) in SI units.
+fn force_from_sums(s: &Sums, k: f64, m: Vec3, correct: bool) -> Vec3 {
+    let f = |i: usize| k * s[i] as f64;
+    // L_ab = Σ V ∇ₐw e_b (symmetric), G_ab = Σ V ∇ₐw dH_b; from_cols takes columns.
+    let l = DMat3::from_cols(
+        DVec3::new(f(0), f(1), f(2)),
+        DVec3::new(f(1), f(3), f(4)),
+        DVec3::new(f(2), f(4), f(5)),
+    );
+    let g = DMat3::from_cols(
+        DVec3::new(f(6), f(9), f(12)),
+        DVec3::new(f(7), f(10), f(13)),
+        DVec3::new(f(8), f(11), f(14)),
+    );
+    // g = L J (J_ab = ∂_a H_b), so J = L⁻¹ g where L is well conditioned.
+    let jac = if correct && l.determinant().abs() > 1e-3 {
+        l.inverse() * g
+    } else {
+        g
+    };
+    let sym = 0.5 * (jac + jac.transpose());
+    (MU0 * (sym * m.as_dvec3())).as_vec3()
+}
+
 /// Kelvin force density (N/m³) at each particle: μ0 J_sym M, J the SPH gradient of H.
 /// `volumes` are per particle, m³.
+///
+/// The neighbour sums run in f32 over particles binned and sorted into
+/// columns (see `Binned`): coordinate and field differences of f32 inputs
+/// are exact or rounded once, so the sums carry f32 rounding only (the test
+/// `fast_path_matches_the_f64_reference` bounds the result against plain
+/// f64); the 3×3 solve and the symmetrization are in f64.
 pub fn kelvin_force(
     positions: &[Vec3],
     volumes: &[f32],
@@ -125,50 +419,53 @@ pub fn kelvin_force(
     m: &[Vec3],
     s: &ForceSettings,
 ) -> Vec<Vec3> {
-    let radius = s.radius;
-    let grid = Grid::new(positions, radius as f32);
-    let r2max = radius * radius;
-    // ∇w of Eq. 8 (poly6): ∇_i w = −945/(32π h⁹) (h² − r²)² (x_i − x_j).
-    let c = 945.0 / (32.0 * std::f64::consts::PI * radius.powi(9));
-    positions
-        .par_iter()
-        .enumerate()
-        .map(|(i, &xi)| {
-            let xi_d = xi.as_dvec3();
-            let hi = h[i].as_dvec3();
-            let mut l = DMat3::ZERO;
-            let mut g = DMat3::ZERO; // columns: Σ V (H_b,j − H_b,i) ∇w, b = x, y, z
-            grid.for_near(xi, |j| {
-                if j == i {
-                    return;
-                }
-                let d = xi_d - positions[j].as_dvec3();
-                let r2 = d.length_squared();
-                if r2 >= r2max {
-                    return;
-                }
-                let q = r2max - r2;
-                let grad = -c * q * q * d * volumes[j] as f64;
-                let dx = -d; // x_j − x_i
-                let dh = h[j].as_dvec3() - hi;
-                l += outer(grad, dx);
-                g += outer(grad, dh);
-            });
-            // g = L J (J_ab = ∂_a H_b), so J = L⁻¹ g where L is well conditioned.
-            let jac = if s.correct && l.determinant().abs() > 1e-3 {
-                l.inverse() * g
-            } else {
-                g
-            };
-            let sym = 0.5 * (jac + jac.transpose());
-            (MU0 * (sym * m[i].as_dvec3())).as_vec3()
-        })
-        .collect()
+    kelvin_force_on(positions, volumes, h, m, s, isa() >= Isa::Avx2)
 }
 
-/// a ⊗ b as a matrix with entry (row r, column c) = a_r b_c.
-fn outer(a: DVec3, b: DVec3) -> DMat3 {
-    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+/// [`kelvin_force`] with the AVX2 loop (`simd`, where the CPU has it) or the scalar one.
+fn kelvin_force_on(
+    positions: &[Vec3],
+    volumes: &[f32],
+    h: &[Vec3],
+    m: &[Vec3],
+    s: &ForceSettings,
+    simd: bool,
+) -> Vec<Vec3> {
+    let simd = simd && cfg!(target_arch = "x86_64") && isa() >= Isa::Avx2;
+    let n = positions.len();
+    assert!(volumes.len() == n && h.len() == n && m.len() == n, "kelvin_force: inputs of unequal length");
+    let radius = s.radius as f32;
+    // The search reaches a hair past h so that rounding in the binning never
+    // drops a neighbour; its weight there is (1 − r²/h²)² ≈ 0 anyway.
+    let reach = radius * (1.0 + 1e-4);
+    let b = Binned::new(positions, volumes, h, reach);
+    let inv_h2 = 1.0 / (radius * radius);
+    // ∇w of Eq. 8 (poly6): ∇_i w = −945/(32π h⁹) (h² − r²)² (x_i − x_j),
+    // = k (1 − r²/h²)² (x_j − x_i) with k = 945/(32π h⁵).
+    let k = 945.0 / (32.0 * std::f64::consts::PI * s.radius.powi(5));
+    let mut sorted = vec![Vec3::ZERO; n];
+    sorted.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
+        let mut runs = [(0u32, 0u32); 9];
+        let mut hits = Hits::default();
+        for (o, f) in out.iter_mut().enumerate() {
+            let slot = c * CHUNK + o;
+            let nr = b.runs(slot, &mut runs);
+            let runs = &runs[..nr];
+            let sums = if simd {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    // SAFETY: `isa()` found AVX2 and FMA on this CPU.
+                    unsafe { sums_avx2(&b, slot, runs, inv_h2, &mut hits) }
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!()
+            } else {
+                sums_scalar(&b, slot, runs, inv_h2, &mut hits)
+            };
+            *f = force_from_sums(&sums, k, m[b.order[slot] as usize], s.correct);
+        }
+    });
+    b.slot.par_iter().map(|&s| sorted[s as usize]).collect()
 }
 
 struct MagneticForce;
@@ -266,6 +563,250 @@ pub fn register(r: &mut Registry) {
 mod tests {
     use super::*;
     use crate::lattice::Shape;
+
+    /// The straightforward f64 computation this module replaced: its own
+    /// uniform grid of 27 cells around each particle, f64 sums, no sorting.
+    /// The reference of the accuracy tests and the baseline of the benchmark.
+    fn reference_force(
+        positions: &[Vec3],
+        volumes: &[f32],
+        h: &[Vec3],
+        m: &[Vec3],
+        s: &ForceSettings,
+    ) -> Vec<Vec3> {
+        let radius = s.radius;
+        let r2max = radius * radius;
+        let (lo, hi) = positions.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(a, b), p| (a.min(*p), b.max(*p)),
+        );
+        // Never more than ~8 cells per particle (scattered particles).
+        let ext = (hi - lo).max(Vec3::splat(radius as f32));
+        let min_cell = (ext.element_product() / (8.0 * positions.len() as f32)).cbrt();
+        let cell = (radius as f32).max(min_cell);
+        let d = ((hi - lo) / cell).floor() + Vec3::ONE;
+        let dims = [d.x as usize, d.y as usize, d.z as usize];
+        let coords = |p: Vec3| {
+            let c = ((p - lo) / cell).floor().max(Vec3::ZERO);
+            [
+                (c.x as usize).min(dims[0] - 1),
+                (c.y as usize).min(dims[1] - 1),
+                (c.z as usize).min(dims[2] - 1),
+            ]
+        };
+        let key = |c: [usize; 3]| (c[2] * dims[1] + c[1]) * dims[0] + c[0];
+        let mut cells = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
+        for (i, p) in positions.iter().enumerate() {
+            cells[key(coords(*p))].push(i);
+        }
+        // ∇w of Eq. 8 (poly6): ∇_i w = −945/(32π h⁹) (h² − r²)² (x_i − x_j).
+        let c = 945.0 / (32.0 * std::f64::consts::PI * radius.powi(9));
+        let outer = |a: DVec3, b: DVec3| DMat3::from_cols(a * b.x, a * b.y, a * b.z);
+        positions
+            .par_iter()
+            .enumerate()
+            .map(|(i, &xi)| {
+                let xi_d = xi.as_dvec3();
+                let hi = h[i].as_dvec3();
+                let mut l = DMat3::ZERO;
+                let mut g = DMat3::ZERO;
+                let ci = coords(xi);
+                let r = |i: usize, d: usize| i.saturating_sub(1)..(i + 2).min(d);
+                for z in r(ci[2], dims[2]) {
+                    for y in r(ci[1], dims[1]) {
+                        for x in r(ci[0], dims[0]) {
+                            for &j in &cells[key([x, y, z])] {
+                                if j == i {
+                                    continue;
+                                }
+                                let d = xi_d - positions[j].as_dvec3();
+                                let r2 = d.length_squared();
+                                if r2 >= r2max {
+                                    continue;
+                                }
+                                let q = r2max - r2;
+                                let grad = -c * q * q * d * volumes[j] as f64;
+                                l += outer(grad, -d);
+                                g += outer(grad, h[j].as_dvec3() - hi);
+                            }
+                        }
+                    }
+                }
+                let jac = if s.correct && l.determinant().abs() > 1e-3 {
+                    l.inverse() * g
+                } else {
+                    g
+                };
+                let sym = 0.5 * (jac + jac.transpose());
+                (MU0 * (sym * m[i].as_dvec3())).as_vec3()
+            })
+            .collect()
+    }
+
+    /// Field of a point dipole of moment `moment` (A·m²) at `at`, A/m.
+    fn dipole_h(x: Vec3, at: DVec3, moment: DVec3) -> DVec3 {
+        let r = x.as_dvec3() - at;
+        let d = r.length();
+        let u = r / d;
+        (3.0 * moment.dot(u) * u - moment) / (4.0 * std::f64::consts::PI * d * d * d)
+    }
+
+    /// A jittered lattice at 1 mm (jitter ±`jitter` spacings per axis), with
+    /// volumes within ±10 % of 1 mm³, H of a dipole 2 A·m² at 20 mm below
+    /// z = 0 (|H| ≈ 2–4·10⁴ A/m, differences ~10³ A/m across a
+    /// neighbourhood), and M from a saturating law of H.
+    struct Case {
+        pos: Vec<Vec3>,
+        vol: Vec<f32>,
+        h: Vec<Vec3>,
+        m: Vec<Vec3>,
+    }
+
+    fn case(dims: [usize; 3], jitter: f64, keep: impl Fn(DVec3) -> bool, seed: u64) -> Case {
+        let mut rnd = crate::testutil::splitmix64(seed);
+        let mut u = move || (rnd() >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        let s = 0.001;
+        let mut pos = Vec::new();
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    let x = DVec3::new(
+                        (i as f64 - dims[0] as f64 / 2.0 + 0.5) * s,
+                        (j as f64 - dims[1] as f64 / 2.0 + 0.5) * s,
+                        (k as f64 + 0.5) * s,
+                    ) + 2.0 * jitter * s * DVec3::new(u(), u(), u());
+                    if keep(x) {
+                        pos.push(x.as_vec3());
+                    }
+                }
+            }
+        }
+        let vol = pos.iter().map(|_| (1e-9 * (1.0 + 0.2 * u())) as f32).collect();
+        let (at, moment) = (DVec3::new(0.0, 0.0, -0.02), DVec3::new(0.0, 0.0, 2.0));
+        let h: Vec<Vec3> = pos.iter().map(|x| dipole_h(*x, at, moment).as_vec3()).collect();
+        let m = h
+            .iter()
+            .map(|h| *h * (1.5 / (1.0 + 1.5 * h.length() / 3e4)))
+            .collect();
+        Case { pos, vol, h, m }
+    }
+
+    /// A 24 × 24 × 12 mm block, jittered by ±0.2 spacings, whose top is cut
+    /// by a wavy free surface (a cut neighbourhood at every surface particle).
+    fn surface_cut_case() -> Case {
+        case(
+            [24, 24, 12],
+            0.2,
+            |x| x.z < 0.007 + 0.002 * (x.x * 400.0).sin() * (x.y * 300.0).cos(),
+            7,
+        )
+    }
+
+    /// sqrt(Σ|f − g|² / Σ|g|²), and the worst |f − g| over the RMS of |g|.
+    fn errors(f: &[Vec3], g: &[Vec3]) -> (f64, f64) {
+        let (mut e2, mut g2, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+        for (a, b) in f.iter().zip(g) {
+            let e = (a.as_dvec3() - b.as_dvec3()).length();
+            e2 += e * e;
+            g2 += b.as_dvec3().length_squared();
+            worst = worst.max(e);
+        }
+        ((e2 / g2).sqrt(), worst / (g2 / g.len() as f64).sqrt())
+    }
+
+    const SETTINGS: ForceSettings = ForceSettings {
+        radius: 0.002,
+        correct: true,
+    };
+
+    #[test]
+    fn fast_path_matches_the_f64_reference() {
+        // f32 sums against f64: relative RMS error ≤ 1e-5, no particle off by
+        // more than 1e-4 of the RMS force, on both loops, corrected or not.
+        let c = surface_cut_case();
+        for correct in [true, false] {
+            let s = ForceSettings { correct, ..SETTINGS };
+            let want = reference_force(&c.pos, &c.vol, &c.h, &c.m, &s);
+            for simd in [false, true] {
+                let got = kelvin_force_on(&c.pos, &c.vol, &c.h, &c.m, &s, simd);
+                let (rms, worst) = errors(&got, &want);
+                assert!(
+                    rms < 1e-5 && worst < 1e-4,
+                    "correct {correct}, simd {simd}: relative RMS {rms:.2e}, worst {worst:.2e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn force_does_not_depend_on_the_thread_count() {
+        let c = surface_cut_case();
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| kelvin_force(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS))
+        };
+        let one = run(1);
+        assert!(one == run(3), "1 and 3 threads differ");
+    }
+
+    #[test]
+    fn scattered_particles_and_empty_input() {
+        // A far outlier must not blow up the grid; lone particles get no force.
+        let mut c = surface_cut_case();
+        c.pos.push(Vec3::new(50.0, -20.0, 3.0));
+        c.vol.push(1e-9);
+        c.h.push(Vec3::new(0.0, 0.0, 1e4));
+        c.m.push(Vec3::new(0.0, 0.0, 1e4));
+        let f = kelvin_force(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS);
+        assert_eq!(*f.last().unwrap(), Vec3::ZERO);
+        let want = reference_force(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS);
+        assert!(errors(&f, &want).0 < 1e-5);
+        assert!(kelvin_force(&[], &[], &[], &[], &SETTINGS).is_empty());
+    }
+
+    /// Not a test: times the force on the benchmark block (64 × 64 × 10 at
+    /// 1 mm, 40,960 particles, jitter ±0.1 spacing), the reference and the
+    /// new path alternately, and prints the mean ms of each round.
+    /// `cargo test --release -p ferroflow-nodes force::tests::time_kelvin_force -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn time_kelvin_force() {
+        let c = case([64, 64, 10], 0.1, |_| true, 11);
+        let reps = 20;
+        let time = |f: &dyn Fn() -> Vec<Vec3>| {
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                std::hint::black_box(f());
+            }
+            t.elapsed().as_secs_f64() * 1e3 / reps as f64
+        };
+        let reference = || reference_force(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS);
+        let scalar = || kelvin_force_on(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS, false);
+        let simd = || kelvin_force_on(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS, true);
+        let (rms, worst) = errors(&simd(), &reference());
+        println!("{} particles; AVX2 vs f64 reference: relative RMS {rms:.2e}, worst {worst:.2e}", c.pos.len());
+        let (rms, worst) = errors(&scalar(), &reference());
+        println!("scalar vs f64 reference: relative RMS {rms:.2e}, worst {worst:.2e}");
+        // FORCE_BENCH=avx2 (or scalar, reference) times that path alone, for a profiler.
+        match std::env::var("FORCE_BENCH").as_deref() {
+            Ok("avx2") => (0..5).for_each(|r| println!("round {r}: AVX2 {:.2} ms", time(&simd))),
+            Ok("scalar") => (0..5).for_each(|r| println!("round {r}: scalar {:.2} ms", time(&scalar))),
+            Ok("reference") => (0..5).for_each(|r| println!("round {r}: reference {:.2} ms", time(&reference))),
+            _ => {
+                for round in 0..5 {
+                    println!(
+                        "round {round}: reference {:.2} ms, scalar {:.2} ms, AVX2 {:.2} ms",
+                        time(&reference),
+                        time(&scalar),
+                        time(&simd)
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn gradient_of_a_linear_field_is_exact_up_to_the_surface() {

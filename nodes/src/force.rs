@@ -22,7 +22,7 @@
 //! Rosensweig instability): that is left to the procedural spikes.
 
 use ferroflow_engine::prelude::*;
-use glam::{DMat3, DVec3, Vec3};
+use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use crate::isa::{Isa, isa};
@@ -37,9 +37,12 @@ pub struct ForceSettings {
     pub correct: bool,
 }
 
-/// Lanes of the AVX2 loops; the sorted SoA arrays carry this many padding
-/// entries so that a full-width load at the end of a run stays in bounds.
+/// Lanes of the AVX2 loops.
 const LANES: usize = 8;
+
+/// Zeros after the sorted SoA arrays: the AVX2 filter reads three vectors
+/// from the start of every run, however short.
+const PAD: usize = 3 * LANES;
 
 /// Sub-cells per column cell along x: a particle's neighbour window along
 /// x is its own sub-cell and [`SUB`] on either side, 2h + h/8 instead of
@@ -56,9 +59,10 @@ const CHUNK: usize = 512;
 /// the sorted arrays. A particle's neighbours are then at most 9 runs.
 /// Sorted by a stable counting sort, so a particle's neighbours, and the
 /// order its sums visit them in, do not depend on the thread count.
+#[derive(Default)]
 struct Binned {
     /// Positions and volumes in sorted order, SoA (the neighbour filter
-    /// reads 8 candidates at a time), [`LANES`] zeros of padding.
+    /// reads 8 candidates at a time), [`PAD`] zeros of padding.
     x: Vec<f32>,
     y: Vec<f32>,
     z: Vec<f32>,
@@ -68,6 +72,9 @@ struct Binned {
     rec: Vec<[f32; 8]>,
     /// Sorted slot → particle index.
     order: Vec<u32>,
+    /// Scratch of the sort: each particle's sub-cell, each sub-cell's next free slot.
+    keys: Vec<u32>,
+    next: Vec<u32>,
     /// Particle index → sorted slot.
     slot: Vec<u32>,
     /// First slot of each sub-cell (and one past the last), sub-cells numbered
@@ -84,7 +91,9 @@ struct Binned {
 }
 
 impl Binned {
-    fn new(positions: &[Vec3], volumes: &[f32], h: &[Vec3], reach: f32) -> Binned {
+    /// Bins `positions` (with their volumes and H) for a search reach
+    /// `reach`, reusing this value's buffers.
+    fn fill(&mut self, positions: &[Vec3], volumes: &[f32], h: &[Vec3], reach: f32) {
         let n = positions.len();
         let empty = || (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
         let (lo, hi) = positions
@@ -99,64 +108,59 @@ impl Binned {
         // 1/side rounded may make the effective side an ulp short of `reach`:
         // the reach already has a margin of 1e-4 for that.
         let side = reach.max(min_side).max(f32::MIN_POSITIVE);
-        let (inv_side, inv_sub) = (1.0 / side, SUB as f32 / side);
         let count = |e: f32, inv: f32| (e * inv) as usize + 1;
-        let (ny, nz, nsx) = (count(ext.y, inv_side), count(ext.z, inv_side), count(ext.x, inv_sub));
-        let mut b = Binned {
-            x: Vec::new(),
-            y: Vec::new(),
-            z: Vec::new(),
-            v: Vec::new(),
-            rec: Vec::new(),
-            order: vec![0; n],
-            slot: vec![0; n],
-            starts: vec![0; ny * nz * nsx + 1],
-            lo,
-            inv_side,
-            inv_sub,
-            ny,
-            nz,
-            nsx,
-        };
-        let keys: Vec<u32> = positions
+        self.lo = lo;
+        self.inv_side = 1.0 / side;
+        self.inv_sub = SUB as f32 / side;
+        self.ny = count(ext.y, self.inv_side);
+        self.nz = count(ext.z, self.inv_side);
+        self.nsx = count(ext.x, self.inv_sub);
+        let (ny, nsx) = (self.ny, self.nsx);
+        let mut keys = std::mem::take(&mut self.keys);
+        let this = &*self;
+        positions
             .par_iter()
             .map(|p| {
-                let (cy, cz) = b.column(*p);
-                ((cz * ny + cy) * nsx + b.sub_cell(p.x)) as u32
+                let (cy, cz) = this.column(*p);
+                ((cz * ny + cy) * nsx + this.sub_cell(p.x)) as u32
             })
-            .collect();
+            .collect_into_vec(&mut keys);
+        let starts = &mut self.starts;
+        starts.clear();
+        starts.resize(self.ny * self.nz * self.nsx + 1, 0);
         for &k in &keys {
-            b.starts[k as usize + 1] += 1;
+            starts[k as usize + 1] += 1;
         }
-        for i in 1..b.starts.len() {
-            b.starts[i] += b.starts[i - 1];
+        for i in 1..starts.len() {
+            starts[i] += starts[i - 1];
         }
-        let mut fill = b.starts.clone();
+        self.next.clear();
+        self.next.extend_from_slice(starts);
+        self.order.resize(n, 0);
+        self.slot.resize(n, 0);
         for (i, &k) in keys.iter().enumerate() {
-            let s = fill[k as usize];
-            fill[k as usize] += 1;
-            b.order[s as usize] = i as u32;
-            b.slot[i] = s;
+            let s = self.next[k as usize];
+            self.next[k as usize] += 1;
+            self.order[s as usize] = i as u32;
+            self.slot[i] = s;
         }
-        let gather = |f: &(dyn Fn(usize) -> f32 + Sync)| -> Vec<f32> {
-            let mut out = Vec::with_capacity(n + LANES);
-            b.order.par_iter().map(|&i| f(i as usize)).collect_into_vec(&mut out);
-            out.extend_from_slice(&[0.0; LANES]);
-            out
+        self.keys = keys;
+        let order = &self.order;
+        let gather = |out: &mut Vec<f32>, f: &(dyn Fn(usize) -> f32 + Sync)| {
+            order.par_iter().map(|&i| f(i as usize)).collect_into_vec(out);
+            out.extend_from_slice(&[0.0; PAD]);
         };
-        b.x = gather(&|i| positions[i].x);
-        b.y = gather(&|i| positions[i].y);
-        b.z = gather(&|i| positions[i].z);
-        b.v = gather(&|i| volumes[i]);
-        b.rec = b
-            .order
+        gather(&mut self.x, &|i| positions[i].x);
+        gather(&mut self.y, &|i| positions[i].y);
+        gather(&mut self.z, &|i| positions[i].z);
+        gather(&mut self.v, &|i| volumes[i]);
+        order
             .par_iter()
             .map(|&i| {
                 let (p, f) = (positions[i as usize], h[i as usize]);
                 [p.x, p.y, p.z, 0.0, f.x, f.y, f.z, 0.0]
             })
-            .collect();
-        b
+            .collect_into_vec(&mut self.rec);
     }
 
     /// Column (y, z) of a position, clamped to the grid (the saturating
@@ -287,11 +291,11 @@ const PACK: [[i32; 8]; 256] = {
 /// sets of accumulators alternate to hide the FMA latency; they are added
 /// at the end in a fixed order).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
+#[target_feature(enable = "avx2,fma,popcnt")]
 fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut Hits) -> Sums {
     use std::arch::x86_64::*;
     hits.reserve(runs);
-    let n = b.v.len() - LANES;
+    let n = b.v.len() - PAD;
     let xi = _mm256_set1_ps(b.x[k]);
     let yi = _mm256_set1_ps(b.y[k]);
     let zi = _mm256_set1_ps(b.z[k]);
@@ -300,12 +304,13 @@ fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut 
     let zero = _mm256_setzero_ps();
     let iota = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     let mut count = 0usize;
-    for &(lo, hi) in runs {
-        let (mut j, hi) = (lo as usize, hi as usize);
-        while j < hi {
-            debug_assert!(j < n);
+    macro_rules! filter {
+        ($j:expr, $hi:expr) => {{
+            let j: usize = $j;
+            debug_assert!(j + LANES <= n + PAD);
             macro_rules! ld {
-                // SAFETY: j < hi ≤ n and the SoA arrays hold n + LANES floats.
+                // SAFETY: j < the run's start + 3 LANES (or < its end) ≤ n + 2 LANES,
+                // and the SoA arrays hold n + PAD floats.
                 ($a:expr) => {
                     unsafe { _mm256_loadu_ps($a.as_ptr().add(j)) }
                 };
@@ -315,13 +320,9 @@ fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut 
             let ez = _mm256_sub_ps(ld!(b.z), zi);
             let r2 = _mm256_fmadd_ps(ez, ez, _mm256_fmadd_ps(ey, ey, _mm256_mul_ps(ex, ex)));
             let q = _mm256_fnmadd_ps(r2, vinv_h2, one);
-            let mut live = _mm256_cmp_ps::<_CMP_GT_OQ>(q, zero);
-            if hi - j < LANES {
-                let tail = _mm256_cmpgt_epi32(_mm256_set1_epi32((hi - j) as i32), iota);
-                live = _mm256_and_ps(live, _mm256_castsi256_ps(tail));
-            }
-            // No branch on an empty mask: most vectors have a hit, and the
-            // branch mispredicted often.
+            // Lanes at or past the run's end are dead (all of them when j ≥ end).
+            let tail = _mm256_cmpgt_epi32(_mm256_set1_epi32($hi as i32 - j as i32), iota);
+            let live = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(q, zero), _mm256_castsi256_ps(tail));
             let bits = _mm256_movemask_ps(live) as usize;
             let w = _mm256_mul_ps(_mm256_mul_ps(q, q), ld!(b.v));
             // SAFETY: PACK has 256 rows of 8 i32.
@@ -337,6 +338,19 @@ fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut 
                 _mm256_storeu_ps(hits.w.as_mut_ptr().add(count), _mm256_permutevar8x32_ps(w, perm));
             }
             count += bits.count_ones() as usize;
+        }};
+    }
+    for &(lo, hi) in runs {
+        let (lo, hi) = (lo as usize, hi as usize);
+        // A run holds ~17 candidates (4 particles per mm of column at 1 mm
+        // spacing over 2h + h/8): always three vectors, masked, so that no
+        // branch depends on the run's length; longer runs go on after.
+        filter!(lo, hi);
+        filter!(lo + LANES, hi);
+        filter!(lo + 2 * LANES, hi);
+        let mut j = lo + 3 * LANES;
+        while j < hi {
+            filter!(j, hi);
             j += LANES;
         }
     }
@@ -379,29 +393,52 @@ fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut 
     ]
 }
 
-/// μ0 J_sym M from one particle's [`Sums`]; `k` = 945/(32π h⁵) turns them
-/// into L and G of the poly6 gradient (Eq. 8) in SI units.
+/// μ0 J_sym M from one particle's [`Sums`], in f64; `k` = 945/(32π h⁵)
+/// turns them into L and G of the poly6 gradient (Eq. 8) in SI units.
 fn force_from_sums(s: &Sums, k: f64, m: Vec3, correct: bool) -> Vec3 {
     let f = |i: usize| k * s[i] as f64;
-    // L_ab = Σ V ∇ₐw e_b (symmetric), G_ab = Σ V ∇ₐw dH_b; from_cols takes columns.
-    let l = DMat3::from_cols(
-        DVec3::new(f(0), f(1), f(2)),
-        DVec3::new(f(1), f(3), f(4)),
-        DVec3::new(f(2), f(4), f(5)),
-    );
-    let g = DMat3::from_cols(
-        DVec3::new(f(6), f(9), f(12)),
-        DVec3::new(f(7), f(10), f(13)),
-        DVec3::new(f(8), f(11), f(14)),
-    );
-    // g = L J (J_ab = ∂_a H_b), so J = L⁻¹ g where L is well conditioned.
-    let jac = if correct && l.determinant().abs() > 1e-3 {
-        l.inverse() * g
+    // L_ab = Σ V ∇ₐw e_b (symmetric), G_ab = Σ V ∇ₐw dH_b.
+    let (lxx, lxy, lxz, lyy, lyz, lzz) = (f(0), f(1), f(2), f(3), f(4), f(5));
+    let g = [[f(6), f(7), f(8)], [f(9), f(10), f(11)], [f(12), f(13), f(14)]];
+    // g = L J (J_ab = ∂_a H_b), so J = L⁻¹ g where L is well conditioned;
+    // L⁻¹ = cofactors / det, symmetric like L.
+    let c = [
+        [lyy * lzz - lyz * lyz, lxz * lyz - lxy * lzz, lxy * lyz - lxz * lyy],
+        [0.0, lxx * lzz - lxz * lxz, lxy * lxz - lxx * lyz],
+        [0.0, 0.0, lxx * lyy - lxy * lxy],
+    ];
+    let det = lxx * c[0][0] + lxy * c[0][1] + lxz * c[0][2];
+    let jac = if correct && det.abs() > 1e-3 {
+        let r = 1.0 / det;
+        let inv = [
+            [c[0][0] * r, c[0][1] * r, c[0][2] * r],
+            [c[0][1] * r, c[1][1] * r, c[1][2] * r],
+            [c[0][2] * r, c[1][2] * r, c[2][2] * r],
+        ];
+        let mut j = [[0.0; 3]; 3];
+        for a in 0..3 {
+            for b in 0..3 {
+                j[a][b] = inv[a][0] * g[0][b] + inv[a][1] * g[1][b] + inv[a][2] * g[2][b];
+            }
+        }
+        j
     } else {
         g
     };
-    let sym = 0.5 * (jac + jac.transpose());
-    (MU0 * (sym * m.as_dvec3())).as_vec3()
+    // f = μ0 ½ (J + Jᵀ) M.
+    let m = m.as_dvec3().to_array();
+    let mut out = [0.0f64; 3];
+    for (a, o) in out.iter_mut().enumerate() {
+        *o = 0.5 * MU0 * (0..3).map(|b| (jac[a][b] + jac[b][a]) * m[b]).sum::<f64>();
+    }
+    DVec3::from_array(out).as_vec3()
+}
+
+/// Buffers of the force pass, kept between steps by the node.
+#[derive(Default)]
+struct Workspace {
+    binned: Binned,
+    sorted: Vec<Vec3>,
 }
 
 /// Kelvin force density (N/m³) at each particle: μ0 J_sym M, J the SPH gradient of H.
@@ -419,18 +456,25 @@ pub fn kelvin_force(
     m: &[Vec3],
     s: &ForceSettings,
 ) -> Vec<Vec3> {
-    kelvin_force_on(positions, volumes, h, m, s, isa() >= Isa::Avx2)
+    let mut out = Vec::new();
+    let simd = isa() >= Isa::Avx2;
+    kelvin_force_on(&mut Workspace::default(), positions, volumes, h, m, s, simd, &mut out);
+    out
 }
 
-/// [`kelvin_force`] with the AVX2 loop (`simd`, where the CPU has it) or the scalar one.
+/// [`kelvin_force`] into `out`, with the AVX2 loop (`simd`, where the CPU
+/// has it) or the scalar one, reusing the buffers of `work`.
+#[allow(clippy::too_many_arguments)]
 fn kelvin_force_on(
+    work: &mut Workspace,
     positions: &[Vec3],
     volumes: &[f32],
     h: &[Vec3],
     m: &[Vec3],
     s: &ForceSettings,
     simd: bool,
-) -> Vec<Vec3> {
+    out: &mut Vec<Vec3>,
+) {
     let simd = simd && cfg!(target_arch = "x86_64") && isa() >= Isa::Avx2;
     let n = positions.len();
     assert!(volumes.len() == n && h.len() == n && m.len() == n, "kelvin_force: inputs of unequal length");
@@ -438,12 +482,15 @@ fn kelvin_force_on(
     // The search reaches a hair past h so that rounding in the binning never
     // drops a neighbour; its weight there is (1 − r²/h²)² ≈ 0 anyway.
     let reach = radius * (1.0 + 1e-4);
-    let b = Binned::new(positions, volumes, h, reach);
+    work.binned.fill(positions, volumes, h, reach);
+    let b = &work.binned;
     let inv_h2 = 1.0 / (radius * radius);
     // ∇w of Eq. 8 (poly6): ∇_i w = −945/(32π h⁹) (h² − r²)² (x_i − x_j),
     // = k (1 − r²/h²)² (x_j − x_i) with k = 945/(32π h⁵).
     let k = 945.0 / (32.0 * std::f64::consts::PI * s.radius.powi(5));
-    let mut sorted = vec![Vec3::ZERO; n];
+    let sorted = &mut work.sorted;
+    sorted.clear();
+    sorted.resize(n, Vec3::ZERO);
     sorted.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
         let mut runs = [(0u32, 0u32); 9];
         let mut hits = Hits::default();
@@ -454,21 +501,26 @@ fn kelvin_force_on(
             let sums = if simd {
                 #[cfg(target_arch = "x86_64")]
                 {
-                    // SAFETY: `isa()` found AVX2 and FMA on this CPU.
-                    unsafe { sums_avx2(&b, slot, runs, inv_h2, &mut hits) }
+                    // SAFETY: `isa()` found AVX2, FMA and POPCNT on this CPU.
+                    unsafe { sums_avx2(b, slot, runs, inv_h2, &mut hits) }
                 }
                 #[cfg(not(target_arch = "x86_64"))]
                 unreachable!()
             } else {
-                sums_scalar(&b, slot, runs, inv_h2, &mut hits)
+                sums_scalar(b, slot, runs, inv_h2, &mut hits)
             };
             *f = force_from_sums(&sums, k, m[b.order[slot] as usize], s.correct);
         }
     });
-    b.slot.par_iter().map(|&s| sorted[s as usize]).collect()
+    let sorted = &*sorted;
+    b.slot.par_iter().map(|&s| sorted[s as usize]).collect_into_vec(out);
 }
 
-struct MagneticForce;
+/// The `magnetic_force` node; its buffers live from step to step.
+#[derive(Default)]
+struct MagneticForce {
+    work: Workspace,
+}
 
 fn vector_input<'a>(
     ctx: &'a ProcessContext<'_>,
@@ -531,7 +583,9 @@ impl Node for MagneticForce {
             radius: p.f64("smoothing") * (rest as f64).cbrt(),
             correct: p.bool("gradient_correction"),
         };
-        let force = kelvin_force(&particles.positions, &volumes, h, m, &settings);
+        let mut force = Vec::new();
+        let simd = isa() >= Isa::Avx2;
+        kelvin_force_on(&mut self.work, &particles.positions, &volumes, h, m, &settings, simd, &mut force);
         ctx.emit(
             "force",
             VectorField {
@@ -556,12 +610,13 @@ pub fn register(r: &mut Registry) {
     .output(PortSpec::new("force", StreamType::VectorField, "Kelvin force density").unit("N/m³"))
     .param(ParamSpec::float("smoothing", "", 2.0, "kernel radius h of Eq. 8 as a multiple of the particle spacing").greater_than(1.0).constant())
     .param(ParamSpec::bool("gradient_correction", true, "renormalize the SPH gradient so it is exact for linear fields (removes the free-surface artefact)"));
-    r.register_fn(info, |_p, _ctx| Ok(Box::new(MagneticForce)));
+    r.register_fn(info, |_p, _ctx| Ok(Box::new(MagneticForce::default())));
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DMat3;
     use crate::lattice::Shape;
 
     /// The straightforward f64 computation this module replaced: its own
@@ -714,6 +769,13 @@ mod tests {
         ((e2 / g2).sqrt(), worst / (g2 / g.len() as f64).sqrt())
     }
 
+    /// The force on `c` with the AVX2 (`simd`) or the scalar loop.
+    fn run_on(c: &Case, s: &ForceSettings, simd: bool) -> Vec<Vec3> {
+        let mut out = Vec::new();
+        kelvin_force_on(&mut Workspace::default(), &c.pos, &c.vol, &c.h, &c.m, s, simd, &mut out);
+        out
+    }
+
     const SETTINGS: ForceSettings = ForceSettings {
         radius: 0.002,
         correct: true,
@@ -728,7 +790,7 @@ mod tests {
             let s = ForceSettings { correct, ..SETTINGS };
             let want = reference_force(&c.pos, &c.vol, &c.h, &c.m, &s);
             for simd in [false, true] {
-                let got = kelvin_force_on(&c.pos, &c.vol, &c.h, &c.m, &s, simd);
+                let got = run_on(&c, &s, simd);
                 let (rms, worst) = errors(&got, &want);
                 assert!(
                     rms < 1e-5 && worst < 1e-4,
@@ -784,8 +846,15 @@ mod tests {
             t.elapsed().as_secs_f64() * 1e3 / reps as f64
         };
         let reference = || reference_force(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS);
-        let scalar = || kelvin_force_on(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS, false);
-        let simd = || kelvin_force_on(&c.pos, &c.vol, &c.h, &c.m, &SETTINGS, true);
+        let work = std::cell::RefCell::new(Workspace::default());
+        let on = |simd: bool| {
+            let mut out = Vec::new();
+            let (p, v, h, m) = (&c.pos, &c.vol, &c.h, &c.m);
+            kelvin_force_on(&mut work.borrow_mut(), p, v, h, m, &SETTINGS, simd, &mut out);
+            out
+        };
+        let scalar = || on(false);
+        let simd = || on(true);
         let (rms, worst) = errors(&simd(), &reference());
         println!("{} particles; AVX2 vs f64 reference: relative RMS {rms:.2e}, worst {worst:.2e}", c.pos.len());
         let (rms, worst) = errors(&scalar(), &reference());

@@ -100,7 +100,11 @@ impl Binned {
             .par_iter()
             .fold(empty, |(a, b), p| (a.min(*p), b.max(*p)))
             .reduce(empty, |(a, b), (c, d)| (a.min(c), b.max(d)));
-        let (lo, hi) = if n == 0 { (Vec3::ZERO, Vec3::ZERO) } else { (lo, hi) };
+        let (lo, hi) = if n == 0 {
+            (Vec3::ZERO, Vec3::ZERO)
+        } else {
+            (lo, hi)
+        };
         let ext = (hi - lo).max(Vec3::splat(reach));
         // Never more than ~8 sub-cells per particle (scattered particles):
         // SUB · ext³/side³ ≤ 8 n.
@@ -147,7 +151,10 @@ impl Binned {
         self.keys = keys;
         let order = &self.order;
         let gather = |out: &mut Vec<f32>, f: &(dyn Fn(usize) -> f32 + Sync)| {
-            order.par_iter().map(|&i| f(i as usize)).collect_into_vec(out);
+            order
+                .par_iter()
+                .map(|&i| f(i as usize))
+                .collect_into_vec(out);
             out.extend_from_slice(&[0.0; PAD]);
         };
         gather(&mut self.x, &|i| positions[i].x);
@@ -322,7 +329,10 @@ fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut 
             let q = _mm256_fnmadd_ps(r2, vinv_h2, one);
             // Lanes at or past the run's end are dead (all of them when j ≥ end).
             let tail = _mm256_cmpgt_epi32(_mm256_set1_epi32($hi as i32 - j as i32), iota);
-            let live = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(q, zero), _mm256_castsi256_ps(tail));
+            let live = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(q, zero),
+                _mm256_castsi256_ps(tail),
+            );
             let bits = _mm256_movemask_ps(live) as usize;
             let w = _mm256_mul_ps(_mm256_mul_ps(q, q), ld!(b.v));
             // SAFETY: PACK has 256 rows of 8 i32.
@@ -335,7 +345,10 @@ fn sums_avx2(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mut 
                     hits.slot.as_mut_ptr().add(count).cast(),
                     _mm256_permutevar8x32_epi32(slots, perm),
                 );
-                _mm256_storeu_ps(hits.w.as_mut_ptr().add(count), _mm256_permutevar8x32_ps(w, perm));
+                _mm256_storeu_ps(
+                    hits.w.as_mut_ptr().add(count),
+                    _mm256_permutevar8x32_ps(w, perm),
+                );
             }
             count += bits.count_ones() as usize;
         }};
@@ -399,11 +412,19 @@ fn force_from_sums(s: &Sums, k: f64, m: Vec3, correct: bool) -> Vec3 {
     let f = |i: usize| k * s[i] as f64;
     // L_ab = Σ V ∇ₐw e_b (symmetric), G_ab = Σ V ∇ₐw dH_b.
     let (lxx, lxy, lxz, lyy, lyz, lzz) = (f(0), f(1), f(2), f(3), f(4), f(5));
-    let g = [[f(6), f(7), f(8)], [f(9), f(10), f(11)], [f(12), f(13), f(14)]];
+    let g = [
+        [f(6), f(7), f(8)],
+        [f(9), f(10), f(11)],
+        [f(12), f(13), f(14)],
+    ];
     // g = L J (J_ab = ∂_a H_b), so J = L⁻¹ g where L is well conditioned;
     // L⁻¹ = cofactors / det, symmetric like L.
     let c = [
-        [lyy * lzz - lyz * lyz, lxz * lyz - lxy * lzz, lxy * lyz - lxz * lyy],
+        [
+            lyy * lzz - lyz * lyz,
+            lxz * lyz - lxy * lzz,
+            lxy * lyz - lxz * lyy,
+        ],
         [0.0, lxx * lzz - lxz * lxz, lxy * lxz - lxx * lyz],
         [0.0, 0.0, lxx * lyy - lxy * lxy],
     ];
@@ -458,7 +479,16 @@ pub fn kelvin_force(
 ) -> Vec<Vec3> {
     let mut out = Vec::new();
     let simd = isa() >= Isa::Avx2;
-    kelvin_force_on(&mut Workspace::default(), positions, volumes, h, m, s, simd, &mut out);
+    kelvin_force_on(
+        &mut Workspace::default(),
+        positions,
+        volumes,
+        h,
+        m,
+        s,
+        simd,
+        &mut out,
+    );
     out
 }
 
@@ -477,7 +507,10 @@ fn kelvin_force_on(
 ) {
     let simd = simd && cfg!(target_arch = "x86_64") && isa() >= Isa::Avx2;
     let n = positions.len();
-    assert!(volumes.len() == n && h.len() == n && m.len() == n, "kelvin_force: inputs of unequal length");
+    assert!(
+        volumes.len() == n && h.len() == n && m.len() == n,
+        "kelvin_force: inputs of unequal length"
+    );
     let radius = s.radius as f32;
     // The search reaches a hair past h so that rounding in the binning never
     // drops a neighbour; its weight there is (1 − r²/h²)² ≈ 0 anyway.
@@ -491,29 +524,35 @@ fn kelvin_force_on(
     let sorted = &mut work.sorted;
     sorted.clear();
     sorted.resize(n, Vec3::ZERO);
-    sorted.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
-        let mut runs = [(0u32, 0u32); 9];
-        let mut hits = Hits::default();
-        for (o, f) in out.iter_mut().enumerate() {
-            let slot = c * CHUNK + o;
-            let nr = b.runs(slot, &mut runs);
-            let runs = &runs[..nr];
-            let sums = if simd {
-                #[cfg(target_arch = "x86_64")]
-                {
-                    // SAFETY: `isa()` found AVX2, FMA and POPCNT on this CPU.
-                    unsafe { sums_avx2(b, slot, runs, inv_h2, &mut hits) }
-                }
-                #[cfg(not(target_arch = "x86_64"))]
-                unreachable!()
-            } else {
-                sums_scalar(b, slot, runs, inv_h2, &mut hits)
-            };
-            *f = force_from_sums(&sums, k, m[b.order[slot] as usize], s.correct);
-        }
-    });
+    sorted
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, out)| {
+            let mut runs = [(0u32, 0u32); 9];
+            let mut hits = Hits::default();
+            for (o, f) in out.iter_mut().enumerate() {
+                let slot = c * CHUNK + o;
+                let nr = b.runs(slot, &mut runs);
+                let runs = &runs[..nr];
+                let sums = if simd {
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        // SAFETY: `isa()` found AVX2, FMA and POPCNT on this CPU.
+                        unsafe { sums_avx2(b, slot, runs, inv_h2, &mut hits) }
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    unreachable!()
+                } else {
+                    sums_scalar(b, slot, runs, inv_h2, &mut hits)
+                };
+                *f = force_from_sums(&sums, k, m[b.order[slot] as usize], s.correct);
+            }
+        });
     let sorted = &*sorted;
-    b.slot.par_iter().map(|&s| sorted[s as usize]).collect_into_vec(out);
+    b.slot
+        .par_iter()
+        .map(|&s| sorted[s as usize])
+        .collect_into_vec(out);
 }
 
 /// The `magnetic_force` node; its buffers live from step to step.
@@ -585,7 +624,16 @@ impl Node for MagneticForce {
         };
         let mut force = Vec::new();
         let simd = isa() >= Isa::Avx2;
-        kelvin_force_on(&mut self.work, &particles.positions, &volumes, h, m, &settings, simd, &mut force);
+        kelvin_force_on(
+            &mut self.work,
+            &particles.positions,
+            &volumes,
+            h,
+            m,
+            &settings,
+            simd,
+            &mut force,
+        );
         ctx.emit(
             "force",
             VectorField {
@@ -616,8 +664,8 @@ pub fn register(r: &mut Registry) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::DMat3;
     use crate::lattice::Shape;
+    use glam::DMat3;
 
     /// The straightforward f64 computation this module replaced: its own
     /// uniform grid of 27 cells around each particle, f64 sums, no sorting.
@@ -736,9 +784,15 @@ mod tests {
                 }
             }
         }
-        let vol = pos.iter().map(|_| (1e-9 * (1.0 + 0.2 * u())) as f32).collect();
+        let vol = pos
+            .iter()
+            .map(|_| (1e-9 * (1.0 + 0.2 * u())) as f32)
+            .collect();
         let (at, moment) = (DVec3::new(0.0, 0.0, -0.02), DVec3::new(0.0, 0.0, 2.0));
-        let h: Vec<Vec3> = pos.iter().map(|x| dipole_h(*x, at, moment).as_vec3()).collect();
+        let h: Vec<Vec3> = pos
+            .iter()
+            .map(|x| dipole_h(*x, at, moment).as_vec3())
+            .collect();
         let m = h
             .iter()
             .map(|h| *h * (1.5 / (1.0 + 1.5 * h.length() / 3e4)))
@@ -772,7 +826,16 @@ mod tests {
     /// The force on `c` with the AVX2 (`simd`) or the scalar loop.
     fn run_on(c: &Case, s: &ForceSettings, simd: bool) -> Vec<Vec3> {
         let mut out = Vec::new();
-        kelvin_force_on(&mut Workspace::default(), &c.pos, &c.vol, &c.h, &c.m, s, simd, &mut out);
+        kelvin_force_on(
+            &mut Workspace::default(),
+            &c.pos,
+            &c.vol,
+            &c.h,
+            &c.m,
+            s,
+            simd,
+            &mut out,
+        );
         out
     }
 
@@ -787,7 +850,10 @@ mod tests {
         // more than 1e-4 of the RMS force, on both loops, corrected or not.
         let c = surface_cut_case();
         for correct in [true, false] {
-            let s = ForceSettings { correct, ..SETTINGS };
+            let s = ForceSettings {
+                correct,
+                ..SETTINGS
+            };
             let want = reference_force(&c.pos, &c.vol, &c.h, &c.m, &s);
             for simd in [false, true] {
                 let got = run_on(&c, &s, simd);
@@ -850,20 +916,36 @@ mod tests {
         let on = |simd: bool| {
             let mut out = Vec::new();
             let (p, v, h, m) = (&c.pos, &c.vol, &c.h, &c.m);
-            kelvin_force_on(&mut work.borrow_mut(), p, v, h, m, &SETTINGS, simd, &mut out);
+            kelvin_force_on(
+                &mut work.borrow_mut(),
+                p,
+                v,
+                h,
+                m,
+                &SETTINGS,
+                simd,
+                &mut out,
+            );
             out
         };
         let scalar = || on(false);
         let simd = || on(true);
         let (rms, worst) = errors(&simd(), &reference());
-        println!("{} particles; AVX2 vs f64 reference: relative RMS {rms:.2e}, worst {worst:.2e}", c.pos.len());
+        println!(
+            "{} particles; AVX2 vs f64 reference: relative RMS {rms:.2e}, worst {worst:.2e}",
+            c.pos.len()
+        );
         let (rms, worst) = errors(&scalar(), &reference());
         println!("scalar vs f64 reference: relative RMS {rms:.2e}, worst {worst:.2e}");
         // FORCE_BENCH=avx2 (or scalar, reference) times that path alone, for a profiler.
         match std::env::var("FORCE_BENCH").as_deref() {
             Ok("avx2") => (0..5).for_each(|r| println!("round {r}: AVX2 {:.2} ms", time(&simd))),
-            Ok("scalar") => (0..5).for_each(|r| println!("round {r}: scalar {:.2} ms", time(&scalar))),
-            Ok("reference") => (0..5).for_each(|r| println!("round {r}: reference {:.2} ms", time(&reference))),
+            Ok("scalar") => {
+                (0..5).for_each(|r| println!("round {r}: scalar {:.2} ms", time(&scalar)))
+            }
+            Ok("reference") => {
+                (0..5).for_each(|r| println!("round {r}: reference {:.2} ms", time(&reference)))
+            }
             _ => {
                 for round in 0..5 {
                     println!(

@@ -30,6 +30,8 @@ pub const BLOCK: usize = 32;
 pub const INV_4PI: f32 = 0.079_577_47;
 
 /// Positions of up to [`BLOCK`] targets; unused lanes hold copies of lane 0.
+/// The kernels sum only the SIMD lane groups that hold a target (`len`): a
+/// settled fluid's target groups leave many blocks part-filled.
 #[derive(Clone, Copy, Debug)]
 pub struct TargetBlock {
     /// x, m.
@@ -38,6 +40,9 @@ pub struct TargetBlock {
     pub y: [f32; BLOCK],
     /// z, m.
     pub z: [f32; BLOCK],
+    /// Targets in the block (1..=BLOCK); the accumulators of the lanes past
+    /// it are left unspecified.
+    pub len: usize,
 }
 
 impl TargetBlock {
@@ -47,6 +52,7 @@ impl TargetBlock {
             x: [x[0]; BLOCK],
             y: [y[0]; BLOCK],
             z: [z[0]; BLOCK],
+            len: x.len(),
         };
         b.x[..x.len()].copy_from_slice(x);
         b.y[..y.len()].copy_from_slice(y);
@@ -166,7 +172,7 @@ pub fn p2p_portable(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: 
     for k in 0..sx.len() {
         let (px, py, pz) = (sx[k], sy[k], sz[k]);
         let (ax, ay, az) = (mx[k], my[k], mz[k]);
-        for j in 0..BLOCK {
+        for j in 0..t.len {
             let dx = t.x[j] - px;
             let dy = t.y[j] - py;
             let dz = t.z[j] - pz;
@@ -220,7 +226,7 @@ pub fn m2p_portable(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
         let [dx_, dy_, dz_] = c.d;
         let [sxx, syy, szz, sxy, sxz, syz] = c.s;
         let tr = sxx + syy + szz;
-        for j in 0..BLOCK {
+        for j in 0..t.len {
             let rx = t.x[j] - cx;
             let ry = t.y[j] - cy;
             let rz = t.z[j] - cz;

@@ -63,7 +63,7 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
     let mut ax = tx;
     let mut ay = tx;
     let mut az = tx;
-    for i in 0..HALF {
+    for i in 0..t.len.div_ceil(16) {
         tx[i] = ld!(t.x, i);
         ty[i] = ld!(t.y, i);
         tz[i] = ld!(t.z, i);
@@ -80,7 +80,7 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
         let qx = _mm512_set1_ps(mx[k]);
         let qy = _mm512_set1_ps(my[k]);
         let qz = _mm512_set1_ps(mz[k]);
-        for i in 0..HALF {
+        for i in 0..t.len.div_ceil(16) {
             let dx = _mm512_sub_ps(tx[i], px);
             let dy = _mm512_sub_ps(ty[i], py);
             let dz = _mm512_sub_ps(tz[i], pz);
@@ -100,7 +100,7 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
             az[i] = _mm512_fmadd_ps(b, _mm512_fmsub_ps(md, dz, _mm512_mul_ps(t3, qz)), az[i]);
         }
     }
-    for i in 0..HALF {
+    for i in 0..t.len.div_ceil(16) {
         // SAFETY: as for the loads.
         unsafe {
             _mm512_storeu_ps(acc.x.as_mut_ptr().add(16 * i), ax[i]);
@@ -121,7 +121,7 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
     let mut ax = tx;
     let mut ay = tx;
     let mut az = tx;
-    for i in 0..HALF {
+    for i in 0..t.len.div_ceil(16) {
         tx[i] = ld!(t.x, i);
         ty[i] = ld!(t.y, i);
         tz[i] = ld!(t.z, i);
@@ -136,7 +136,7 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
         let (sxx, syy, szz) = (s(c.s[0]), s(c.s[1]), s(c.s[2]));
         let (sxy, sxz, syz) = (s(c.s[3]), s(c.s[4]), s(c.s[5]));
         let tr3 = s(3.0 * (c.s[0] + c.s[1] + c.s[2]));
-        for i in 0..HALF {
+        for i in 0..t.len.div_ceil(16) {
             let rx = _mm512_sub_ps(tx[i], cx);
             let ry = _mm512_sub_ps(ty[i], cy);
             let rz = _mm512_sub_ps(tz[i], cz);
@@ -164,7 +164,7 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
             az[i] = _mm512_fmadd_ps(inv_r5, fz, az[i]);
         }
     }
-    for i in 0..HALF {
+    for i in 0..t.len.div_ceil(16) {
         // SAFETY: as for the loads.
         unsafe {
             _mm512_storeu_ps(acc.x.as_mut_ptr().add(16 * i), ax[i]);
@@ -174,13 +174,10 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
     }
 }
 
-/// 8-lane groups per block for AVX2.
-const QUARTER: usize = BLOCK / 8;
-
 /// Loads 8 floats from 8-lane group `i` of a block array.
 macro_rules! ld8 {
     ($a:expr, $i:expr) => {
-        // SAFETY: block arrays hold BLOCK = 8·QUARTER floats and i < QUARTER.
+        // SAFETY: block arrays hold BLOCK floats and i < len.div_ceil(8) ≤ BLOCK / 8.
         unsafe { _mm256_loadu_ps($a.as_ptr().add(8 * $i)) }
     };
 }
@@ -243,7 +240,7 @@ fn p2p_avx2_impl<const NEAR: bool>(
     // pair's temporaries fit the 16 registers (all four groups at once spill
     // the sums to the stack every source). Each lane's sum runs over the
     // sources in order either way.
-    for i in 0..QUARTER {
+    for i in 0..t.len.div_ceil(8) {
         let (tx, ty, tz) = (ld8!(t.x, i), ld8!(t.y, i), ld8!(t.z, i));
         // Σ (32 B/3) w, w = (m·d) d − (r²/3) m; 4πH = (3/32) of it.
         let mut ax = _mm256_setzero_ps();
@@ -344,7 +341,7 @@ pub fn m2p_avx2(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
         }
         // One 8-lane group at a time over the chunk, so that its targets and
         // sums stay in registers; each lane still sums the cells in order.
-        for i in 0..QUARTER {
+        for i in 0..t.len.div_ceil(8) {
             let (tx, ty, tz) = (ld8!(t.x, i), ld8!(t.y, i), ld8!(t.z, i));
             let (mut ax, mut ay, mut az) = (ld8!(acc.x, i), ld8!(acc.y, i), ld8!(acc.z, i));
             for p in &prep[..chunk.len()] {
@@ -659,5 +656,57 @@ mod tests {
             worst = worst.max(check_lane(&got, &portable, j, want.to_array(), scale, 5e-7));
         }
         eprintln!("m2p: error / Σ|term| {worst:.1e}");
+    }
+
+    #[test]
+    fn part_filled_blocks_sum_their_targets_as_a_full_block_does() {
+        if !has_avx2_fma() {
+            return;
+        }
+        let mut r = rng(5);
+        let mut rnd = |a: f64| (r() - 0.5) * a;
+        let tx: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let ty: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let tz: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
+        let mut s = Sources::default();
+        for _ in 0..200 {
+            let p = glam::DVec3::new(rnd(8e-3), rnd(8e-3), rnd(8e-3)).as_vec3();
+            s.push(p, glam::DVec3::new(rnd(2e-9), rnd(2e-9), rnd(2e-9)).as_vec3());
+        }
+        let cells: Vec<Multipole> = (0..50)
+            .map(|k| Multipole {
+                c: [0.02 + k as f32 * 1e-3, rnd(1e-2) as f32, rnd(1e-2) as f32],
+                d: [(); 3].map(|_| rnd(2e-6) as f32),
+                s: [(); 6].map(|_| rnd(4e-9) as f32),
+            })
+            .collect();
+        let sums = |len: usize| {
+            let t = TargetBlock::load(&tx[..len], &ty[..len], &tz[..len]);
+            let (mut a, mut p) = (Acc::default(), Acc::default());
+            // SAFETY: the CPU has AVX2 and FMA (checked above).
+            unsafe {
+                p2p_avx2(&t, &mut a, &s, 0, 120, 1.5e-3);
+                p2p_far_avx2(&t, &mut a, &s, 120, 200, 1e-6);
+                m2p_avx2(&t, &mut a, &cells);
+            }
+            p2p_portable(&t, &mut p, &s, 0, 120, 1.5e-3);
+            m2p_portable(&t, &mut p, &cells);
+            (a, p)
+        };
+        let (full, full_portable) = sums(BLOCK);
+        for len in [1, 7, 8, 9, 17, 31] {
+            let (part, part_portable) = sums(len);
+            for j in 0..len {
+                for (got, want) in [
+                    (part.x[j], full.x[j]),
+                    (part.y[j], full.y[j]),
+                    (part.z[j], full.z[j]),
+                    (part_portable.x[j], full_portable.x[j]),
+                    (part_portable.z[j], full_portable.z[j]),
+                ] {
+                    assert_eq!(got.to_bits(), want.to_bits(), "len {len}, lane {j}");
+                }
+            }
+        }
     }
 }

@@ -120,6 +120,23 @@ pub fn langevin_slope(xi: f64) -> f64 {
     }
 }
 
+/// L(ξ) and dL/dξ for ξ ≥ 0 from one exponential, for the inverse law's
+/// Newton iterations (the separate tanh and sinh of [`langevin`] and
+/// [`langevin_slope`] cost twice as much, and the inverse was a tenth of the
+/// coupled step's CPU): with e = expm1(−2ξ), coth ξ = (2 + e)/(−e) and
+/// 1/sinh²ξ = 4(1 + e)/e². The same series below 0.05 and asymptotes above 20.
+fn langevin_and_slope(xi: f64) -> (f64, f64) {
+    if xi < 0.05 {
+        return (langevin(xi), langevin_slope(xi));
+    }
+    if xi > 20.0 {
+        return (1.0 - 1.0 / xi, 1.0 / (xi * xi));
+    }
+    let e = (-2.0 * xi).exp_m1();
+    let inv = 1.0 / xi;
+    ((2.0 + e) / -e - inv, inv * inv - 4.0 * (1.0 + e) / (e * e))
+}
+
 /// The law inverted at one particle: the field H = g(M) at which the law
 /// gives M, and the tangent dg/dM = a I + b m̂m̂ᵀ (a = 1/χ_secant,
 /// b = 1/χ_differential − 1/χ_secant; both χ in the direction of M).
@@ -166,18 +183,26 @@ impl Law {
                     };
                 }
                 let y = (len / ms).min(1.0 - 1e-9);
-                // L(ξ) = y: Cohen's approximant, then Newton (L is increasing, concave for ξ > 0).
+                // L(ξ) = y: Cohen's approximant (within 5 %), then Newton (L is
+                // increasing, concave for ξ > 0), until the step is below 1e-10 ξ
+                // (2–3 steps; the slope of the last one is the tangent's).
                 let mut xi = y * (3.0 - y * y) / (1.0 - y * y);
-                for _ in 0..4 {
-                    let slope = langevin_slope(xi);
-                    if slope <= 0.0 {
+                let mut slope = langevin_slope(xi);
+                for _ in 0..6 {
+                    let (l, d) = langevin_and_slope(xi);
+                    slope = d;
+                    if !(d > 0.0) {
                         break;
                     }
-                    xi -= (langevin(xi) - y) / slope;
+                    let step = (l - y) / d;
+                    xi -= step;
+                    if step.abs() <= 1e-10 * xi {
+                        break;
+                    }
                 }
                 let h_len = xi * ms / (3.0 * chi0);
                 let chi_s = len / h_len;
-                let chi_d = 3.0 * chi0 * langevin_slope(xi);
+                let chi_d = 3.0 * chi0 * slope;
                 let u = md / len;
                 Inverse {
                     h: (u * h_len).as_vec3(),
@@ -399,6 +424,17 @@ mod tests {
         // No cancellation error near 0: L(ξ)/ξ → 1/3 to full precision.
         assert!((langevin(1e-8) / 1e-8 - 1.0 / 3.0).abs() < 1e-15);
         assert_eq!(law.magnetization(Vec3::ZERO), Vec3::ZERO);
+    }
+
+    #[test]
+    fn langevin_from_one_exponential_matches_tanh_and_sinh() {
+        for k in 0..=4000 {
+            let xi = 1e-3 * 1.003f64.powi(k);
+            let (l, d) = langevin_and_slope(xi);
+            let (lw, dw) = (langevin(xi), langevin_slope(xi));
+            assert!((l - lw).abs() <= 1e-12 * lw, "ξ {xi}: L {l} vs {lw}");
+            assert!((d - dw).abs() <= 1e-9 * dw, "ξ {xi}: L' {d} vs {dw}");
+        }
     }
 
     #[test]

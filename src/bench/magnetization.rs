@@ -28,7 +28,7 @@ use std::time::Instant;
 use super::{BenchOptions, BenchRecord, median_ms, time_ms};
 
 /// Default fast-sum settings (the node's defaults).
-pub const THETA: f32 = 0.18;
+pub const THETA: f32 = 0.22;
 /// Most particles per leaf.
 pub const LEAF: usize = 24;
 const SPACING: f64 = 0.001;

@@ -18,7 +18,9 @@
 //!
 //! `pipeline/ferrofluid_growth` runs the same scene at 10,240 and 163,840
 //! particles (footprint 32 × 32 and 128 × 128 mm; no accuracy check), for the
-//! cost's growth with N. `FF_STEPS` overrides the step count.
+//! cost's growth with N. `FF_STEPS` overrides the step count; for tuning,
+//! `FF_MAG_PARAMS` adds parameters to the magnetization node (YAML flow
+//! mapping entries, e.g. `theta: 0.22, inner_theta: 0.6`).
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -51,7 +53,7 @@ nodes:
     inputs: { particles: sph/particles }
   - id: magnetization
     type: magnetization
-    params: { law: langevin, susceptibility: 1.5, saturation: 30000 }
+    params: { law: langevin, susceptibility: 1.5, saturation: 30000MAG_EXTRA }
     inputs: { particles: sph/particles, h0: [magnet/h0] }
   - id: force
     type: magnetic_force
@@ -225,7 +227,8 @@ fn run_scene(side: usize, steps: u64, checks: &[u64], name: &str) -> Result<Benc
     let half = side as f64 * 0.0005 + 1e-7;
     let yaml = GRAPH
         .replace("STEPS", &steps.to_string())
-        .replace("HALF", &format!("{half}"));
+        .replace("HALF", &format!("{half}"))
+        .replace("MAG_EXTRA", &mag_extra());
     let graph = load_graph_str(&yaml, name, &[], &registry).map_err(|d| anyhow!("{d}"))?;
     let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow!("{d}"))?;
     let mut watch = Watch {
@@ -300,4 +303,12 @@ pub fn growth(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         .into_iter()
         .map(|side| run_scene(side, steps, &[], "pipeline/ferrofluid"))
         .collect()
+}
+
+/// `FF_MAG_PARAMS`, as entries to append to the magnetization's parameters.
+fn mag_extra() -> String {
+    match std::env::var("FF_MAG_PARAMS") {
+        Ok(p) if !p.trim().is_empty() => format!(", {p}"),
+        _ => String::new(),
+    }
 }

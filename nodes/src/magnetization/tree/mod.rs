@@ -10,7 +10,7 @@
 //!   target groups of at most `GROUP` (128) particles; every target cell (group
 //!   or ancestor) gets a local Taylor expansion, its parent's shifted (L2L)
 //!   plus the order-6 expansions (M2L) of the source cells well separated
-//!   from it (r_target + r_cell < θ_L d, θ_L = min(2.5 θ, 0.6)), found by a
+//!   from it (r_target + r_cell < θ_L d, θ_L = min(2.05 θ, 0.6)), found by a
 //!   dual traversal, top-down. What a group leaves is summed per block of
 //!   [`BLOCK`] targets, Barnes–Hut: cells far enough from the block's box
 //!   (size < θ · distance, and wholly outside the smoothing radius) as
@@ -19,8 +19,10 @@
 //!   and the Barnes–Hut zone left to a block are bounded), where a per-block
 //!   Barnes–Hut list grows like log N. θ is the accuracy parameter: the
 //!   relative RMS error is about 0.1 θ³ (measured on layers of 10⁴–1.6·10⁵
-//!   particles: θ = 0.18, the default, gives 3–6e-4; θ = 0.3 and 0.5: see
-//!   BENCHMARKS.md). Lists are built once per step.
+//!   particles: θ = 0.18 gives 3–6e-4; θ = 0.22, the default, 3.5e-4 on the
+//!   benchmark's lattice layer and 1.6e-3 on the settled, heaped layer of
+//!   the coupled bench, whose H is then within 5e-4 of the direct solve;
+//!   θ = 0.3 and 0.5: see BENCHMARKS.md). Lists are built when the tree is.
 //! - `Direct`: the O(N²) sum, the reference.
 //!
 //! Evaluation is parallel over target blocks (rayon) and each block's sums run
@@ -128,8 +130,11 @@ const GROUP: usize = 128;
 /// target (their few M2P evaluations are cheaper than an M2L).
 const Q_MIN: usize = 32;
 /// The M2L opening angle relative to θ: a cell is expanded about a target
-/// when r_target + r_cell < θ_L · distance, θ_L = min(2.5 θ, [`THETA_L_MAX`]).
-const THETA_L_PER_THETA: f32 = 2.5;
+/// when r_target + r_cell < θ_L · distance, θ_L = min(2.05 θ, [`THETA_L_MAX`]).
+/// On the lattice layer the order-6 M2L sets the error (θ = 0.22 with θ_L
+/// 0.55: 9.3e-4; with 0.45: 3.5e-4), on a settled layer the quadrupole M2P
+/// (1.6e-3 either way), so the default θ = 0.22 keeps θ_L = 0.45.
+const THETA_L_PER_THETA: f32 = 2.05;
 /// Largest M2L opening angle (beyond it the order-6 expansions lose accuracy quickly).
 const THETA_L_MAX: f32 = 0.6;
 

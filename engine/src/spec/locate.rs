@@ -3,7 +3,7 @@
 //! serde_yaml gives values without positions; this index, built from
 //! yaml-rust2's marked events, lets every later check name `file:line:column`.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use yaml_rust2::parser::{Event, MarkedEventReceiver, Parser};
 use yaml_rust2::scanner::Marker;
@@ -24,6 +24,9 @@ pub struct Pos {
 pub struct SourceMap {
     values: HashMap<YamlPath, Pos>,
     keys: HashMap<YamlPath, Pos>,
+    /// The first key repeated in its mapping: its path, where it was first
+    /// written and where the repeat is.
+    duplicate: Option<(YamlPath, Pos, Pos)>,
 }
 
 impl SourceMap {
@@ -36,6 +39,32 @@ impl SourceMap {
             return SourceMap::default();
         }
         b.map
+    }
+
+    /// The first key written twice in one mapping: its path, its first place
+    /// and the place of the repeat (serde_yaml refuses it at the mapping's start).
+    pub fn duplicate_key(&self) -> Option<&(YamlPath, Pos, Pos)> {
+        self.duplicate.as_ref()
+    }
+
+    /// Where the second document of `text` starts (`---` after a first
+    /// document, or content the parser could not fit into the first one).
+    pub fn second_document(text: &str) -> Option<Pos> {
+        struct Docs(Vec<Pos>);
+        impl MarkedEventReceiver for Docs {
+            fn on_event(&mut self, ev: Event, mark: Marker) {
+                if let Event::DocumentStart = ev {
+                    self.0.push(pos(mark));
+                }
+            }
+        }
+        let mut d = Docs(Vec::new());
+        // Parse errors after the second document starts do not matter here;
+        // one before it is where the parser gave up on the first document.
+        let r = Parser::new_from_str(text).load(&mut d, true);
+        d.0.get(1)
+            .copied()
+            .or_else(|| r.err().map(|e| pos(*e.marker())))
     }
 
     /// Position of the value at `path`, or of its closest ancestor that has one.
@@ -64,6 +93,7 @@ enum Frame {
     Map {
         path: YamlPath,
         key: Option<(String, Marker)>,
+        seen: HashSet<String>,
     },
     Seq {
         path: YamlPath,
@@ -101,10 +131,16 @@ impl Builder {
                 self.map.values.insert(p.clone(), pos(mark));
                 Some(p)
             }
-            Some(Frame::Map { path, key }) => match key.take() {
+            Some(Frame::Map { path, key, seen }) => match key.take() {
                 None => {
                     // This node is a key. Complex (non-scalar) keys are indexed as "?".
-                    *key = Some((scalar.unwrap_or("?").to_string(), mark));
+                    let k = scalar.unwrap_or("?").to_string();
+                    if scalar.is_some() && !seen.insert(k.clone()) && self.map.duplicate.is_none() {
+                        let p = path.child(Seg::Key(k.clone()));
+                        let first = self.map.keys.get(&p).copied().unwrap_or_default();
+                        self.map.duplicate = Some((p, first, pos(mark)));
+                    }
+                    *key = Some((k, mark));
                     None
                 }
                 Some((k, kmark)) => {
@@ -137,7 +173,11 @@ impl MarkedEventReceiver for Builder {
                 let path = self
                     .node(mark, None)
                     .unwrap_or_else(|| YamlPath(vec![Seg::Key("?".into())]));
-                self.stack.push(Frame::Map { path, key: None });
+                self.stack.push(Frame::Map {
+                    path,
+                    key: None,
+                    seen: HashSet::new(),
+                });
             }
             Event::SequenceEnd | Event::MappingEnd => {
                 self.stack.pop();

@@ -5,6 +5,9 @@
 //! that validation can report every error of a file at once.
 
 mod locate;
+mod prescan;
+mod syntax;
+mod text;
 
 use std::fmt;
 use std::path::Path;
@@ -14,6 +17,8 @@ use serde::Serialize;
 use serde_yaml::{Mapping, Value};
 
 pub use locate::{Pos, SourceMap};
+pub use prescan::{MAX_BYTES, MAX_DEPTH};
+pub use text::{count as fmt_count, esc, num as fmt_num, vec3 as fmt_vec3};
 
 /// One step of a path into a YAML document.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize)]
@@ -175,7 +180,8 @@ impl NodeId {
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
         {
             return Err(format!(
-                "node id `{s}` may only hold letters, digits, `_` and `-`"
+                "node id `{}` may only hold letters, digits, `_` and `-`",
+                esc(s)
             ));
         }
         Ok(NodeId(s.to_string()))
@@ -308,7 +314,9 @@ impl InputRef {
             Some((b, "prev")) => (b, true),
             Some((_, other)) => {
                 return Err(format!(
-                    "input `{s}`: unknown suffix `@{other}`; the only suffix is `@prev`"
+                    "input `{}`: unknown suffix `@{}`; the only suffix is `@prev`",
+                    esc(s),
+                    esc(other)
                 ));
             }
             None => (s, false),
@@ -321,7 +329,8 @@ impl InputRef {
                 path: YamlPath::default(),
             }),
             _ => Err(format!(
-                "input `{s}` must be written `node/port` or `node/port@prev`"
+                "input `{}` must be written `node/port` or `node/port@prev`",
+                esc(s)
             )),
         }
     }
@@ -415,17 +424,29 @@ pub struct GraphSpec {
 /// Reads a graph file; a missing or unreadable file is one diagnostic.
 pub fn read_graph_file(path: &Path, overrides: &[String]) -> (Option<GraphSpec>, Vec<Diagnostic>) {
     let file = path.display().to_string();
-    match std::fs::read_to_string(path) {
-        Ok(text) => parse_graph(&text, &file, overrides),
-        Err(e) => (
-            None,
-            vec![Diagnostic {
-                file,
-                line: 0,
-                col: 0,
-                message: format!("cannot read graph file: {e}"),
-            }],
-        ),
+    let unreadable = |message: String| Diagnostic {
+        file: file.clone(),
+        line: 0,
+        col: 0,
+        message,
+    };
+    // Refuse a huge file before reading it all.
+    if let Ok(m) = std::fs::metadata(path)
+        && m.len() > MAX_BYTES as u64
+    {
+        let msg = format!(
+            "the graph file is {:.1} MiB; a graph file may be at most {} MiB",
+            m.len() as f64 / (1u64 << 20) as f64,
+            MAX_BYTES >> 20
+        );
+        return (None, vec![unreadable(msg)]);
+    }
+    match std::fs::read(path) {
+        Ok(bytes) => match syntax::decode(&bytes, &file) {
+            Ok(text) => parse_graph(text, &file, overrides),
+            Err(d) => (None, vec![d]),
+        },
+        Err(e) => (None, vec![unreadable(format!("cannot read graph file: {e}"))]),
     }
 }
 
@@ -450,22 +471,11 @@ pub fn parse_graph(
     overrides: &[String],
 ) -> (Option<GraphSpec>, Vec<Diagnostic>) {
     let mut diags = Vec::new();
-    let mut value: Value = match serde_yaml::from_str(text) {
+    let text = text.strip_prefix('\u{FEFF}').unwrap_or(text);
+    let mut value: Value = match syntax::parse_yaml(text, file) {
         Ok(v) => v,
-        Err(e) => {
-            let (line, col) = e
-                .location()
-                .map(|l| (l.line(), l.column()))
-                .unwrap_or((0, 0));
-            // serde_yaml appends " at line L column C"; the position is already in front.
-            let msg = e.to_string();
-            let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
-            diags.push(Diagnostic {
-                file: file.into(),
-                line,
-                col,
-                message: format!("YAML syntax error: {msg}"),
-            });
+        Err(d) => {
+            diags.push(d);
             return (None, diags);
         }
     };
@@ -569,7 +579,8 @@ fn check_keys(
             Some(s) => diags.push(src.at_key(
                 &path.key(s),
                 format!(
-                    "unknown key `{s}` in {what}{}; expected one of: {}",
+                    "unknown key `{}` in {what}{}; expected one of: {}",
+                    esc(s),
                     did_you_mean(s, allowed),
                     allowed.join(", ")
                 ),
@@ -655,7 +666,15 @@ fn parse_clock(
         },
     };
     if m.contains_key("steps") && m.contains_key("duration") {
-        diags.push(src.at(path, "`clock` gives both `steps` and `duration`: give one"));
+        // At the second of the two as written: that is the one to remove or keep.
+        let (first, second) = {
+            let (s, d) = (src.map.key(&path.key("steps")), src.map.key(&path.key("duration")));
+            if s <= d { ("steps", "duration") } else { ("duration", "steps") }
+        };
+        diags.push(src.at_key(
+            &path.key(second),
+            format!("`clock` gives both `{first}` and `{second}`: give one (steps = duration / dt)"),
+        ));
     }
     let seed = match m.get("seed") {
         None => 0,
@@ -677,7 +696,8 @@ fn parse_clock(
 
 fn show(v: &Value) -> String {
     match v {
-        Value::String(s) => format!("\"{s}\""),
+        Value::String(s) => format!("{s:?}"),
+        Value::Number(n) => n.as_f64().map(fmt_num).unwrap_or_else(|| n.to_string()),
         _ => serde_yaml::to_string(v)
             .unwrap_or_default()
             .trim()
@@ -810,6 +830,13 @@ fn parse_node(
                     )),
                 };
                 match v {
+                    Value::Sequence(list) if list.is_empty() => diags.push(src.at(
+                        &ppath,
+                        format!(
+                            "input `{}` lists no source: give `node/port` or a list of them, or leave the input out",
+                            esc(port)
+                        ),
+                    )),
                     Value::Sequence(list) => {
                         for (i, s) in list.iter().enumerate() {
                             one(s, ppath.index(i), diags);

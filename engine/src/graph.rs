@@ -13,7 +13,7 @@ use crate::params::{ParamSet, validate_params};
 use crate::plugin::{PluginIdentity, PluginTypes, load_graph_plugins};
 use crate::spec::{
     Diagnostic, Diagnostics, Every, GraphSpec, NodeId, RecordSpec, YamlPath, closest, did_you_mean,
-    read_graph_file,
+    esc, read_graph_file,
 };
 
 /// One connection into an input port.
@@ -148,7 +148,7 @@ fn validate(
                 format!(
                     "node `{}` has unknown type `{}`{}",
                     n.id,
-                    n.type_name,
+                    esc(&n.type_name),
                     did_you_mean(&n.type_name, &names)
                 ),
             ));
@@ -226,7 +226,7 @@ fn validate(
                         "node `{}` (type `{}`) has no input `{}`{}; {list}",
                         n.id,
                         my_info.name,
-                        input.port,
+                        esc(&input.port),
                         did_you_mean(&input.port, &names)
                     ),
                 ));
@@ -252,7 +252,7 @@ fn validate(
                             "input `{}/{}` refers to unknown node `{}`{}",
                             n.id,
                             input.port,
-                            r.node,
+                            esc(&r.node),
                             did_you_mean(&r.node, &ids)
                         ),
                     ));
@@ -276,7 +276,10 @@ fn validate(
                         &r.path,
                         format!(
                             "output `{}/{}` mapped to input `{}/{}` does not exist{hint}",
-                            r.node, r.port, n.id, input.port
+                            r.node,
+                            esc(&r.port),
+                            n.id,
+                            input.port
                         ),
                     ));
                     continue;
@@ -299,7 +302,7 @@ fn validate(
                 });
             }
         }
-        for (pi, p) in my_info.inputs.iter().enumerate() {
+        for p in &my_info.inputs {
             let named = n.inputs.iter().any(|inp| inp.port == p.name);
             if p.required && !named {
                 diags.push(src.at(
@@ -310,7 +313,22 @@ fn validate(
                     ),
                 ));
             }
-            let _ = pi;
+            if let Some((param, word)) = &p.required_when
+                && !named
+                && param_word(&me.params, param) == Some(word.as_str())
+            {
+                let mut at = n.path.key("params");
+                for k in param.split('.') {
+                    at = at.key(k);
+                }
+                diags.push(src.at(
+                    &at,
+                    format!(
+                        "node `{}` (type `{}`): `{param}: {word}` needs input `{}` ({}) connected",
+                        n.id, my_info.name, p.name, p.ty
+                    ),
+                ));
+            }
         }
         if let Some(me) = nodes[i].as_mut() {
             me.inputs = wired;
@@ -377,6 +395,23 @@ fn validate(
         plugins: Vec::new(),
         plugin_types: PluginTypes::default(),
     }
+}
+
+/// The word held by the parameter at dotted `path` (`fluid.shape`), if any.
+fn param_word<'a>(params: &'a ParamSet, path: &str) -> Option<&'a str> {
+    let mut set = params;
+    let mut parts = path.split('.').peekable();
+    while let Some(k) = parts.next() {
+        let v = set.get(k)?;
+        if parts.peek().is_none() {
+            return match v {
+                crate::params::ParamValue::Str(s) => Some(s),
+                _ => None,
+            };
+        }
+        set = v.as_struct()?;
+    }
+    None
 }
 
 /// A cycle through the strongly connected `members`, starting at the lowest index.

@@ -26,6 +26,10 @@ pub struct PortSpec {
     pub unit: String,
     /// One-line description.
     pub doc: String,
+    /// Inputs only: required when the parameter at this dotted path (`fluid.shape`)
+    /// holds this word (`input`), though optional otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub required_when: Option<(String, String)>,
 }
 
 impl PortSpec {
@@ -38,7 +42,13 @@ impl PortSpec {
             multi: false,
             unit: String::new(),
             doc: doc.into(),
+            required_when: None,
         }
+    }
+    /// Required when parameter `param` (dotted: `fluid.shape`) is `word`.
+    pub fn required_when(mut self, param: &str, word: &str) -> Self {
+        self.required_when = Some((param.into(), word.into()));
+        self
     }
     /// An optional input.
     pub fn optional(name: &str, ty: StreamType, doc: &str) -> Self {

@@ -11,7 +11,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use serde_yaml::Value;
 
-use crate::spec::{Seg, YamlPath, did_you_mean};
+use crate::spec::{Seg, YamlPath, did_you_mean, esc, fmt_num};
 
 /// The type of a parameter.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -218,22 +218,58 @@ impl ParamSpec {
     }
 
     fn check_range(&self, x: f64) -> Result<(), String> {
+        self.check_length(x)?;
         if let Some(min) = self.min {
             if (self.min_exclusive && x <= min) || (!self.min_exclusive && x < min) {
                 let op = if self.min_exclusive { ">" } else { ">=" };
                 return Err(format!(
-                    "parameter `{}` must be {op} {min}, got {x}",
-                    self.name
+                    "parameter `{}` must be {op} {}, got {}",
+                    self.name,
+                    fmt_num(min),
+                    fmt_num(x)
                 ));
             }
         }
         if let Some(max) = self.max {
             if x > max {
                 return Err(format!(
-                    "parameter `{}` must be <= {max}, got {x}",
-                    self.name
+                    "parameter `{}` must be <= {}, got {}",
+                    self.name,
+                    fmt_num(max),
+                    fmt_num(x)
                 ));
             }
+        }
+        Ok(())
+    }
+}
+
+/// Largest length, m, a parameter in metres may hold: far beyond any
+/// simulated vessel, and small enough that positions stay finite in `f32`
+/// and lattice sizes computed from them stay meaningful.
+pub const MAX_LENGTH: f64 = 1.0e6;
+
+impl ParamSpec {
+    fn check_length(&self, x: f64) -> Result<(), String> {
+        if self.unit == "m" && x.abs() > MAX_LENGTH {
+            return Err(format!(
+                "parameter `{}` is {} m, beyond {} m (1000 km): lengths are in metres",
+                self.name,
+                fmt_num(x),
+                fmt_num(MAX_LENGTH)
+            ));
+        }
+        Ok(())
+    }
+
+    fn check_vec3(&self, v: DVec3) -> Result<(), String> {
+        if self.unit == "m" && v.abs().max_element() > MAX_LENGTH {
+            return Err(format!(
+                "parameter `{}` is {} m, beyond {} m (1000 km) on an axis: positions are in metres",
+                self.name,
+                crate::spec::fmt_vec3(v.to_array()),
+                fmt_num(MAX_LENGTH)
+            ));
         }
         Ok(())
     }
@@ -517,6 +553,7 @@ fn validate_struct(
             None => {
                 let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
                 let hint = did_you_mean(key, &names);
+                let key = esc(key);
                 let msg = if names.is_empty() {
                     format!("unknown parameter `{key}`: this node takes no parameters")
                 } else {
@@ -575,6 +612,39 @@ fn kind_of(v: &Value) -> &'static str {
     }
 }
 
+/// What `v` is, with its value when it is short (`a string "1e400"`).
+fn found(v: &Value) -> String {
+    match v {
+        Value::String(s) if s.chars().count() <= 40 => format!("a string {:?}", s),
+        Value::Number(n) => format!("{} {}", kind_of(v), n),
+        Value::Bool(b) => format!("{b}"),
+        Value::Mapping(m) => {
+            let keys: Vec<String> = m
+                .keys()
+                .take(4)
+                .map(|k| match k.as_str() {
+                    Some(k) => format!("`{}`", esc(k)),
+                    None => "?".into(),
+                })
+                .collect();
+            format!("a mapping with keys {}", keys.join(", "))
+        }
+        _ => kind_of(v).to_string(),
+    }
+}
+
+/// A 3-vector's components that are not finite numbers, as an error.
+fn bad_vec3(name: &str, v: &Value) -> Option<String> {
+    let s = v.as_sequence().filter(|s| s.len() == 3)?;
+    s.iter().enumerate().find_map(|(i, c)| match c.as_f64() {
+        Some(x) if x.is_finite() => None,
+        _ => Some(format!(
+            "parameter `{name}`: component {i} of [x, y, z] must be a finite number, found {}",
+            found(c)
+        )),
+    })
+}
+
 fn is_keyframes(v: &Value) -> bool {
     v.as_mapping().is_some_and(|m| m.contains_key("keys"))
 }
@@ -594,7 +664,7 @@ fn validate_value(
             format!(
                 "parameter `{name}` expects {}, found {}",
                 ty.describe(),
-                kind_of(v)
+                found(v)
             ),
         );
         None
@@ -612,6 +682,19 @@ fn validate_value(
                 return None;
             }
             validate_keyframes(spec, ty, v, path, errors)
+        }
+        ParamType::Float | ParamType::Vec3 if v.is_mapping() => {
+            err(
+                errors,
+                path,
+                format!(
+                    "parameter `{name}` expects {} or keyframes {{keys: [[t, value], ...], interp: linear | smooth}}, found {}{}",
+                    ty.describe(),
+                    found(v),
+                    misspelled_keys(v)
+                ),
+            );
+            None
         }
         ParamType::Float => match v.as_f64() {
             Some(x) if x.is_finite() => match spec.check_range(x) {
@@ -632,8 +715,20 @@ fn validate_value(
             None => mismatch(errors),
         },
         ParamType::Vec3 => match as_vec3(v) {
-            Some(x) => Some(ParamValue::Vec3(Signal::Const(x))),
-            None => mismatch(errors),
+            Some(x) => match spec.check_vec3(x) {
+                Ok(()) => Some(ParamValue::Vec3(Signal::Const(x))),
+                Err(m) => {
+                    err(errors, path, m);
+                    None
+                }
+            },
+            None => match bad_vec3(name, v) {
+                Some(m) => {
+                    err(errors, path, m);
+                    None
+                }
+                None => mismatch(errors),
+            },
         },
         ParamType::Int => match v.as_i64() {
             Some(i) => match spec.check_range(i as f64) {
@@ -661,8 +756,9 @@ fn validate_value(
                     errors,
                     path,
                     format!(
-                        "parameter `{name}` must be one of {}, got `{s}`{}",
+                        "parameter `{name}` must be one of {}, got `{}`{}",
                         names.join(", "),
+                        esc(s),
                         did_you_mean(s, &names)
                     ),
                 );
@@ -691,6 +787,17 @@ fn validate_value(
             _ => mismatch(errors),
         },
     }
+}
+
+/// ` (did you mean `keys`?)` when a key of the mapping `v` is close to it.
+fn misspelled_keys(v: &Value) -> String {
+    v.as_mapping()
+        .into_iter()
+        .flat_map(|m| m.keys())
+        .filter_map(|k| k.as_str())
+        .map(|k| did_you_mean(k, &["keys"]))
+        .find(|h| !h.is_empty())
+        .unwrap_or_default()
 }
 
 fn as_vec3(v: &Value) -> Option<DVec3> {
@@ -724,10 +831,20 @@ fn validate_keyframes(
                 Some("linear") => interp = Interp::Linear,
                 Some("smooth") => interp = Interp::Smooth,
                 _ => {
+                    let got = match val.as_str() {
+                        Some(s) => format!("`{}`", esc(s)),
+                        None => found(val),
+                    };
+                    let hint = val
+                        .as_str()
+                        .map(|s| did_you_mean(s, &["linear", "smooth"]))
+                        .unwrap_or_default();
                     err(
                         errors,
                         &path.child(Seg::Key("interp".into())),
-                        format!("keyframes of `{name}`: `interp` must be linear or smooth"),
+                        format!(
+                            "keyframes of `{name}`: `interp` must be linear or smooth, got {got}{hint}"
+                        ),
                     );
                     ok = false;
                 }
@@ -738,7 +855,8 @@ fn validate_keyframes(
                     errors,
                     &path.child(Seg::Key(key.into())),
                     format!(
-                        "keyframes of `{name}`: unknown key `{key}`{}; expected keys, interp",
+                        "keyframes of `{name}`: unknown key `{}`{}; expected keys, interp",
+                        esc(key),
                         did_you_mean(key, &["keys", "interp"])
                     ),
                 );
@@ -820,7 +938,13 @@ fn validate_keyframes(
                 }
             },
             _ => match as_vec3(&pair[1]) {
-                Some(x) => vecs.push((t, x)),
+                Some(x) => match spec.check_vec3(x) {
+                    Ok(()) => vecs.push((t, x)),
+                    Err(m) => {
+                        err(errors, &p, format!("{m} (key {i})"));
+                        ok = false;
+                    }
+                },
                 None => {
                     err(
                         errors,

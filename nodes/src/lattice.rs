@@ -91,7 +91,8 @@ impl Shape {
         }
     }
 
-    fn bounds(&self) -> (DVec3, DVec3) {
+    /// Axis-aligned bounds, m.
+    pub fn bounds(&self) -> (DVec3, DVec3) {
         match *self {
             Shape::Box { min, max } => (min, max),
             Shape::Sphere { center, radius } => {
@@ -135,6 +136,51 @@ impl Shape {
 /// Upper bound on lattice size, so a typo in `spacing` fails clearly instead of exhausting memory.
 pub const MAX_PARTICLES: f64 = 5.0e7;
 
+/// Lattice points at `spacing` filling the box `lo..hi` (at least one per
+/// axis), counted in `f64` so that no size overflows; cheap, before any fill.
+pub fn lattice_estimate(lo: DVec3, hi: DVec3, spacing: f64) -> f64 {
+    ((hi - lo) / spacing).floor().max(DVec3::ONE).element_product()
+}
+
+/// Refuses `estimate` particles over [`MAX_PARTICLES`]: the message says how
+/// many, of what, which parameter drives it, and suggests the unit slip
+/// when the extent `lo..hi` is the size of a room or more (then the error is
+/// at `extent_param`, the parameter to fix, else at `spacing`).
+pub fn check_estimate(
+    estimate: f64,
+    what: &str,
+    spacing: f64,
+    (lo, hi): (DVec3, DVec3),
+    extent_param: &str,
+) -> Result<(), NodeError> {
+    use ferroflow_engine::spec::{fmt_count, fmt_num, fmt_vec3};
+    if estimate <= MAX_PARTICLES {
+        return Ok(());
+    }
+    let far = lo.abs().max(hi.abs()).max_element();
+    let slip = far >= 20.0 && spacing < far / 1000.0;
+    let hint = if slip {
+        format!(
+            "; the sizes look like millimetres: positions are in metres ({} mm is {} m)",
+            fmt_num(far),
+            fmt_num(far / 1000.0)
+        )
+    } else {
+        String::new()
+    };
+    Err(NodeError::param(
+        if slip { extent_param } else { "spacing" },
+        format!(
+            "spacing {} m would make about {} particles in {what} from {} to {} m (limit {}){hint}",
+            fmt_num(spacing),
+            fmt_count(estimate),
+            fmt_vec3(lo.to_array()),
+            fmt_vec3(hi.to_array()),
+            fmt_count(MAX_PARTICLES),
+        ),
+    ))
+}
+
 struct Lattice {
     particles: std::sync::Arc<Stream>,
 }
@@ -160,16 +206,11 @@ pub fn register(r: &mut Registry) {
         let shape = Shape::from_params(p)?;
         let spacing = p.f64("spacing");
         let (lo, hi) = shape.bounds();
-        let estimate = ((hi - lo) / spacing).max(DVec3::ONE).element_product();
-        if estimate > MAX_PARTICLES {
-            return Err(NodeError::param(
-                "spacing",
-                format!("spacing {spacing} m would make about {estimate:.2e} particles (limit {MAX_PARTICLES:.0e})"),
-            ));
-        }
+        let extent = if p.str("shape") == "box" { "max" } else { "radius" };
+        check_estimate(lattice_estimate(lo, hi, spacing), "the lattice", spacing, (lo, hi), extent)?;
         let positions = shape.fill(spacing);
         if positions.is_empty() {
-            return Err(NodeError::param("spacing", format!("spacing {spacing} m leaves no particle inside the shape")));
+            return Err(NodeError::param("spacing", format!("spacing {} m leaves no particle inside the shape", ferroflow_engine::spec::fmt_num(spacing))));
         }
         let n = positions.len();
         let s = spacing as f32;

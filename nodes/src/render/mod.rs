@@ -185,7 +185,7 @@ fn relative_path(
         } else {
             Err(NodeError::param(
                 name,
-                "must name a directory below the run's output directory",
+                format!("parameter `{name}` is empty: it must name a directory below the run's output directory (e.g. `frames`)"),
             ))
         };
     }
@@ -197,10 +197,43 @@ fn relative_path(
     {
         return Err(NodeError::param(
             name,
-            format!("`{s}` must be a relative path inside the run's output directory (no `..`)"),
+            format!(
+                "parameter `{name}` is `{}`: it must be a relative path inside the run's output directory (no `..`)",
+                ferroflow_engine::spec::esc(s)
+            ),
         ));
     }
     Ok(Some(path))
+}
+
+/// Creates the folders above `path` (`contact_sheet: sub/dir/sheet.png`),
+/// as `--out` itself is created.
+fn create_parent(path: &Path) -> Result<(), String> {
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create directory {}: {e}", dir.display())),
+        _ => Ok(()),
+    }
+}
+
+/// Most pixels of one picture (8192 × 8192): the frame buffers are
+/// allocated at the first step, a few bytes per pixel and sample.
+pub const MAX_PIXELS: i64 = 1 << 26;
+
+/// Refuses a picture of more than [`MAX_PIXELS`].
+pub(crate) fn check_pixels(p: &ParamSet) -> Result<(), NodeError> {
+    let (w, h) = (p.int("width"), p.int("height"));
+    if w.saturating_mul(h) > MAX_PIXELS {
+        return Err(NodeError::param(
+            "width",
+            format!(
+                "`width` × `height` = {w} × {h} = {} pixels; a picture may have at most {} (8192 × 8192)",
+                ferroflow_engine::spec::fmt_count((w as f64) * (h as f64)),
+                ferroflow_engine::spec::fmt_count(MAX_PIXELS as f64)
+            ),
+        ));
+    }
+    Ok(())
 }
 
 struct RenderNode {
@@ -245,6 +278,7 @@ impl RenderNode {
                 ));
             }
             let path = out.join(name);
+            create_parent(&path)?;
             sheet::write_png(&path, &sheet::contact_sheet(&thumbs, self.sheet_columns))?;
             tracing::info!(
                 "contact sheet of {} frames: {}",
@@ -267,6 +301,7 @@ impl RenderNode {
                 .round()
                 .clamp(2.0, 65535.0) as u16;
             let path = out.join(name);
+            create_parent(&path)?;
             sheet::write_gif(&path, &imgs, delay)?;
             tracing::info!("animated preview: {}", path.display());
             if let Some(ffmpeg) = sheet::on_path("ffmpeg") {
@@ -345,8 +380,9 @@ fn render_info() -> NodeTypeInfo {
 }
 
 fn build_render(p: &ParamSet) -> Result<RenderNode, NodeError> {
-    // Refuse a degenerate camera before the first step.
+    // Refuse a degenerate camera or an oversized picture before the first step.
     View::at(p, 0.0)?;
+    check_pixels(p)?;
     Ok(RenderNode {
         samples: p.int("samples") as u32,
         look: Look {

@@ -230,6 +230,7 @@ pub fn register(r: &mut Registry) {
     ]);
     r.register_fn(info, |p, _ctx| {
         View::at(p, 0.0)?;
+        super::check_pixels(p)?;
         let povray = match p.str("render") {
             "never" => None,
             mode => match sheet::on_path("povray") {

@@ -84,7 +84,7 @@ pub fn info() -> NodeTypeInfo {
         "sph",
         "Incompressible SPH fluid (DFSPH, or the paper's WCSPH) with viscosity, surface tension and boundary-particle walls (box or round dish).",
     )
-    .input(PortSpec::optional("particles", StreamType::Particles, "initial fluid, read at step 0 when fluid.shape is `input`"))
+    .input(PortSpec::optional("particles", StreamType::Particles, "initial fluid, read at step 0 when fluid.shape is `input`").required_when("fluid.shape", "input"))
     .input(
         PortSpec::optional("force", StreamType::VectorField, "external force density per particle (usually magnetic_force/force@prev), index-aligned with last step's output; applied as f/ρ0")
             .unit("N/m³"),
@@ -157,7 +157,9 @@ impl SphNode {
             return Err(NodeError::param(
                 "support_radius",
                 format!(
-                    "support radius {support} m must lie between 1 and 5 spacings ({spacing} m)"
+                    "support radius {} m must lie between 1 and 5 spacings ({} m)",
+                    ferroflow_engine::spec::fmt_num(support),
+                    ferroflow_engine::spec::fmt_num(spacing)
                 ),
             ));
         }
@@ -171,7 +173,9 @@ impl SphNode {
                      the neighbour lists hold them in half precision, which needs {:.0e} to {:.0e} 1/m \
                      (at a support of 2 spacings: support radius between 21 µm and 64 m)",
                     solver::PAIR_GRADIENT_RANGE.0,
-                    solver::PAIR_GRADIENT_RANGE.1
+                    solver::PAIR_GRADIENT_RANGE.1,
+                    spacing = ferroflow_engine::spec::fmt_num(spacing),
+                    support = ferroflow_engine::spec::fmt_num(support),
                 ),
             ));
         }
@@ -187,6 +191,17 @@ impl SphNode {
             ));
         }
         let container = Container::from_params(p.structure("container"))?;
+        // Walls and the cells under them are filled at build: bound them first.
+        let layers = (support / spacing).ceil().max(1.0);
+        let (lo, hi) = container.bounds();
+        let margin = glam::DVec3::splat(layers * spacing);
+        crate::lattice::check_estimate(
+            crate::lattice::lattice_estimate(lo - margin, hi + margin, spacing),
+            "the container and its walls",
+            spacing,
+            (lo, hi),
+            "container",
+        )?;
         let mut settings = SolverSettings {
             scheme: if p.str("scheme") == "wcsph" {
                 Scheme::Wcsph
@@ -214,22 +229,22 @@ impl SphNode {
         };
         if fluid.str("shape") != "input" {
             let shape = Shape::from_params(fluid).map_err(|e| under("fluid", e))?;
-            let (lo, hi) = container.bounds();
-            let est = ((hi - lo) / spacing).element_product();
-            if est > crate::lattice::MAX_PARTICLES {
-                return Err(NodeError::param(
-                    "spacing",
-                    format!(
-                        "spacing {spacing} m would make about {est:.2e} particles in the container (limit {:.0e})",
-                        crate::lattice::MAX_PARTICLES
-                    ),
-                ));
-            }
+            let (lo, hi) = shape.bounds();
+            crate::lattice::check_estimate(
+                crate::lattice::lattice_estimate(lo, hi, spacing),
+                "the fluid",
+                spacing,
+                (lo, hi),
+                "fluid",
+            )?;
             let x = shape.fill(spacing);
             if x.is_empty() {
                 return Err(NodeError::param(
                     "fluid",
-                    format!("the fluid shape holds no particle at spacing {spacing} m"),
+                    format!(
+                        "the fluid shape holds no particle at spacing {} m",
+                        ferroflow_engine::spec::fmt_num(spacing)
+                    ),
                 ));
             }
             if let Some(out) = x.iter().find(|q| !container.contains(**q)) {

@@ -275,10 +275,10 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("free_surface_cos", "", 0.3, "smallest cosine between a surface normal and `up` for the free surface").min(-1.0).max(0.99).constant(),
         ParamSpec::float("taper", "", 0.1, "spikes fade in between M_c and (1 + taper) M_c").min(0.0),
         ParamSpec::float("orientation", "rad", 0.0, "angle of the pattern's first symmetry axis about the surface normal, from +x"),
-        ParamSpec::int("max_rings", "", 40, "most rings of tips around each origin (lattice steps along the symmetry axes)").min(1.0).constant(),
+        ParamSpec::int("max_rings", "", 40, "most rings of tips around each origin (lattice steps along the symmetry axes)").min(1.0).max(2000.0).constant(),
         ParamSpec::float("vertices_per_spike", "", 10.0, "refine the surface to this many edges between neighbouring tips").min(1.0).constant(),
         ParamSpec::float("min_edge", "m", 2.0e-4, "shortest edge refinement makes").positive().constant(),
-        ParamSpec::int("max_vertices", "", 1_000_000, "refinement stops at this many vertices").min(3.0).constant(),
+        ParamSpec::int("max_vertices", "", 1_000_000, "refinement stops at this many vertices").min(3.0).max(1.0e8).constant(),
         ParamSpec::float("blend_exponent", "", 2.0, "patterns of several sources blend with weights |H_source|^p").min(0.0).constant(),
         ParamSpec::bool("preserve_volume", true, "lower the surrounding surface so the enclosed volume is unchanged"),
     ]

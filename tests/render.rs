@@ -44,7 +44,16 @@ fn small_run(out: &Path, extra: &[&str]) -> std::process::Output {
 #[test]
 fn render_run_writes_frames_contact_sheet_and_preview() {
     let dir = tempdir();
-    let o = small_run(dir.path(), &["--set", "scenes.render=never"]);
+    // The contact sheet goes into folders that do not exist yet: they are created.
+    let o = small_run(
+        dir.path(),
+        &[
+            "--set",
+            "scenes.render=never",
+            "--set",
+            "frames.contact_sheet=sheets/run/contact_sheet.png",
+        ],
+    );
     assert!(o.status.success(), "{}", text(&o));
     // every: 0.1s over 0.5 s of simulation: t = 0, 0.1, ..., 0.4.
     for k in 1..=5 {
@@ -53,7 +62,7 @@ fn render_run_writes_frames_contact_sheet_and_preview() {
     }
     assert!(!dir.path().join("frames/frame_0006.png").exists());
     // 5 frames on a 4-column sheet: two rows of 80-pixel thumbnails.
-    let (w, h) = png_size(&dir.path().join("contact_sheet.png"));
+    let (w, h) = png_size(&dir.path().join("sheets/run/contact_sheet.png"));
     assert!(w > 4 * 80 && h > 2 * 60, "sheet {w}x{h}");
     let gif = std::fs::read(dir.path().join("preview.gif")).unwrap();
     assert_eq!(&gif[..6], b"GIF89a");

@@ -6,6 +6,7 @@ mod support;
 mod test_nodes;
 
 mod cli;
+mod fuzz;
 mod magnetics;
 mod pipeline;
 mod plugins;

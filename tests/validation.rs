@@ -37,8 +37,8 @@ struct Expect {
 }
 
 fn expectations(path: &Path) -> Vec<Expect> {
-    std::fs::read_to_string(path)
-        .unwrap()
+    // Lossy: some fixtures hold invalid UTF-8 on purpose (not in the `# expect:` lines).
+    String::from_utf8_lossy(&std::fs::read(path).unwrap())
         .lines()
         .filter_map(|l| l.strip_prefix("# expect: "))
         .map(|e| {

@@ -615,7 +615,7 @@ fn kind_of(v: &Value) -> &'static str {
 /// What `v` is, with its value when it is short (`a string "1e400"`).
 fn found(v: &Value) -> String {
     match v {
-        Value::String(s) if s.chars().count() <= 40 => format!("a string {:?}", s),
+        Value::String(s) if s.chars().count() <= 40 => format!("a string {s:?}"),
         Value::Number(n) => format!("{} {}", kind_of(v), n),
         Value::Bool(b) => format!("{b}"),
         Value::Mapping(m) => {

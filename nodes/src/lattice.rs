@@ -139,7 +139,10 @@ pub const MAX_PARTICLES: f64 = 5.0e7;
 /// Lattice points at `spacing` filling the box `lo..hi` (at least one per
 /// axis), counted in `f64` so that no size overflows; cheap, before any fill.
 pub fn lattice_estimate(lo: DVec3, hi: DVec3, spacing: f64) -> f64 {
-    ((hi - lo) / spacing).floor().max(DVec3::ONE).element_product()
+    ((hi - lo) / spacing)
+        .floor()
+        .max(DVec3::ONE)
+        .element_product()
 }
 
 /// Refuses `estimate` particles over [`MAX_PARTICLES`]: the message says how
@@ -206,11 +209,27 @@ pub fn register(r: &mut Registry) {
         let shape = Shape::from_params(p)?;
         let spacing = p.f64("spacing");
         let (lo, hi) = shape.bounds();
-        let extent = if p.str("shape") == "box" { "max" } else { "radius" };
-        check_estimate(lattice_estimate(lo, hi, spacing), "the lattice", spacing, (lo, hi), extent)?;
+        let extent = if p.str("shape") == "box" {
+            "max"
+        } else {
+            "radius"
+        };
+        check_estimate(
+            lattice_estimate(lo, hi, spacing),
+            "the lattice",
+            spacing,
+            (lo, hi),
+            extent,
+        )?;
         let positions = shape.fill(spacing);
         if positions.is_empty() {
-            return Err(NodeError::param("spacing", format!("spacing {} m leaves no particle inside the shape", ferroflow_engine::spec::fmt_num(spacing))));
+            return Err(NodeError::param(
+                "spacing",
+                format!(
+                    "spacing {} m leaves no particle inside the shape",
+                    ferroflow_engine::spec::fmt_num(spacing)
+                ),
+            ));
         }
         let n = positions.len();
         let s = spacing as f32;
@@ -222,7 +241,9 @@ pub fn register(r: &mut Registry) {
             spacing: s,
             mass: (p.f64("density") * spacing.powi(3)) as f32,
         };
-        Ok(Box::new(Lattice { particles: std::sync::Arc::new(particles.into()) }))
+        Ok(Box::new(Lattice {
+            particles: std::sync::Arc::new(particles.into()),
+        }))
     });
 }
 

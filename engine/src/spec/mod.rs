@@ -446,7 +446,10 @@ pub fn read_graph_file(path: &Path, overrides: &[String]) -> (Option<GraphSpec>,
             Ok(text) => parse_graph(text, &file, overrides),
             Err(d) => (None, vec![d]),
         },
-        Err(e) => (None, vec![unreadable(format!("cannot read graph file: {e}"))]),
+        Err(e) => (
+            None,
+            vec![unreadable(format!("cannot read graph file: {e}"))],
+        ),
     }
 }
 
@@ -668,12 +671,21 @@ fn parse_clock(
     if m.contains_key("steps") && m.contains_key("duration") {
         // At the second of the two as written: that is the one to remove or keep.
         let (first, second) = {
-            let (s, d) = (src.map.key(&path.key("steps")), src.map.key(&path.key("duration")));
-            if s <= d { ("steps", "duration") } else { ("duration", "steps") }
+            let (s, d) = (
+                src.map.key(&path.key("steps")),
+                src.map.key(&path.key("duration")),
+            );
+            if s <= d {
+                ("steps", "duration")
+            } else {
+                ("duration", "steps")
+            }
         };
         diags.push(src.at_key(
             &path.key(second),
-            format!("`clock` gives both `{first}` and `{second}`: give one (steps = duration / dt)"),
+            format!(
+                "`clock` gives both `{first}` and `{second}`: give one (steps = duration / dt)"
+            ),
         ));
     }
     let seed = match m.get("seed") {

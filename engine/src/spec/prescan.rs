@@ -34,9 +34,7 @@ pub fn decode(bytes: &[u8]) -> Result<&str, ScanError> {
         let bad = bytes[e.valid_up_to()];
         ScanError {
             pos: pos_after(before),
-            message: format!(
-                "invalid UTF-8 (byte 0x{bad:02X}): a graph file must be UTF-8 text"
-            ),
+            message: format!("invalid UTF-8 (byte 0x{bad:02X}): a graph file must be UTF-8 text"),
         }
     })
 }
@@ -192,13 +190,30 @@ mod tests {
     fn deep_nesting_is_refused_quickly_and_quotes_do_not_count() {
         let deep = "[".repeat(100_000);
         let e = check(&deep).unwrap_err();
-        assert_eq!(e.pos, Pos { line: 1, col: MAX_DEPTH + 1 });
+        assert_eq!(
+            e.pos,
+            Pos {
+                line: 1,
+                col: MAX_DEPTH + 1
+            }
+        );
         assert!(check(&"{a: ".repeat(MAX_DEPTH)).is_ok());
         assert!(check(&"{a: ".repeat(MAX_DEPTH + 1)).is_err());
-        let quoted = format!("a: \"{}\"\nb: '{}'\n# {}\n", "[".repeat(200), "{".repeat(200), "[".repeat(200));
+        let quoted = format!(
+            "a: \"{}\"\nb: '{}'\n# {}\n",
+            "[".repeat(200),
+            "{".repeat(200),
+            "[".repeat(200)
+        );
         assert!(check(&quoted).is_ok());
         assert!(check("a: it's [1, [2]]\n").is_ok());
         let e = check(&format!("{}x", "- ".repeat(100_000))).unwrap_err();
-        assert_eq!(e.pos, Pos { line: 1, col: 2 * MAX_DEPTH + 1 });
+        assert_eq!(
+            e.pos,
+            Pos {
+                line: 1,
+                col: 2 * MAX_DEPTH + 1
+            }
+        );
     }
 }

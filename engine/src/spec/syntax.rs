@@ -6,7 +6,7 @@
 use serde_yaml::Value;
 
 use super::prescan::{self, ScanError};
-use super::{Diagnostic, Pos, SourceMap, Seg};
+use super::{Diagnostic, Pos, Seg, SourceMap};
 
 fn diag(file: &str, pos: Pos, message: String) -> Diagnostic {
     Diagnostic {

@@ -185,7 +185,9 @@ fn relative_path(
         } else {
             Err(NodeError::param(
                 name,
-                format!("parameter `{name}` is empty: it must name a directory below the run's output directory (e.g. `frames`)"),
+                format!(
+                    "parameter `{name}` is empty: it must name a directory below the run's output directory (e.g. `frames`)"
+                ),
             ))
         };
     }

@@ -89,11 +89,9 @@ pub fn check(text: &str) -> Result<(), ScanError> {
             continue;
         }
         match (quote, c) {
-            (Some('"'), '\\') => {
+            (Some('"'), '\\') if chars.next_if(|&n| n != '\n').is_some() => {
                 // An escape: the next character is not a closing quote.
-                if chars.next_if(|&n| n != '\n').is_some() {
-                    col += 1;
-                }
+                col += 1;
             }
             (Some('\''), '\'') if chars.peek() == Some(&'\'') => {
                 chars.next();

@@ -223,6 +223,15 @@ fn print_summary(report: &RunReport, wall: f64) {
             n.mean_ms,
             n.share * 100.0
         );
+        if !n.phases_s.is_empty() {
+            let per_call = |s: f64| s * 1e3 / n.calls.max(1) as f64;
+            let phases: Vec<String> = n
+                .phases_s
+                .iter()
+                .map(|(name, s)| format!("{name} {:.3}", per_call(*s)))
+                .collect();
+            eprintln!("{:<20} mean ms: {}", "", phases.join(", "));
+        }
     }
 }
 

@@ -11,6 +11,7 @@ mod pipeline;
 mod plugins;
 mod record;
 mod render;
+mod replay;
 mod scheduler;
 mod sph;
 mod spikes;

@@ -325,6 +325,13 @@ pub trait Node: Send {
     fn finish(&mut self, _ctx: &FinishContext<'_>) -> Result<(), NodeError> {
         Ok(())
     }
+
+    /// Wall time spent so far in the node's own phases, s, by phase name
+    /// (default: none). It goes to the run's `summary.json`, never into a
+    /// recorded stream: a recording holds only what follows from the graph.
+    fn phase_seconds(&self) -> Vec<(String, f64)> {
+        Vec::new()
+    }
 }
 
 /// Makes nodes of one type.

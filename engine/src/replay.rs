@@ -216,6 +216,9 @@ impl Node for Gated {
     fn finish(&mut self, ctx: &crate::node::FinishContext<'_>) -> Result<(), NodeError> {
         self.inner.finish(ctx)
     }
+    fn phase_seconds(&self) -> Vec<(String, f64)> {
+        self.inner.phase_seconds()
+    }
 }
 
 /// The nodes that run live: the named ones and (unless `only_named`)
@@ -529,6 +532,37 @@ impl Observer for Verifier {
     }
 }
 
+/// The first metric that differs (by name, bit for bit), or one that only
+/// one side has.
+fn metrics_difference(a: &crate::stream::Metrics, b: &crate::stream::Metrics) -> Option<String> {
+    let changed = a.values.iter().find_map(|(name, x)| {
+        let y = b.get(name)?;
+        (x.to_bits() != y.to_bits()).then(|| format!("{name}: recorded {x:?}, now {y:?}"))
+    });
+    let names = |m: &crate::stream::Metrics| -> Vec<String> {
+        m.values.iter().map(|(n, _)| n.clone()).collect()
+    };
+    let (an, bn) = (names(a), names(b));
+    changed
+        .or_else(|| {
+            let gone: Vec<&str> = an
+                .iter()
+                .filter(|n| !bn.contains(n))
+                .map(|n| n.as_str())
+                .collect();
+            (!gone.is_empty()).then(|| format!("recorded, but not recomputed: {}", gone.join(", ")))
+        })
+        .or_else(|| {
+            let new: Vec<&str> = bn
+                .iter()
+                .filter(|n| !an.contains(n))
+                .map(|n| n.as_str())
+                .collect();
+            (!new.is_empty()).then(|| format!("recomputed, but not recorded: {}", new.join(", ")))
+        })
+        .or_else(|| (an != bn).then(|| "the same metrics in another order".to_string()))
+}
+
 /// Says where two values of one topic first differ.
 pub fn describe_difference(old: &Stream, new: &Stream) -> String {
     fn vecs(name: &str, a: &[glam::Vec3], b: &[glam::Vec3]) -> Option<String> {
@@ -581,21 +615,7 @@ pub fn describe_difference(old: &Stream, new: &Stream) -> String {
                     )
                 })
             }),
-        (Stream::Metrics(a), Stream::Metrics(b)) => a
-            .values
-            .iter()
-            .zip(&b.values)
-            .find(|(x, y)| x != y)
-            .map(|(x, y)| format!("{}: recorded {}, now {} = {}", x.0, x.1, y.0, y.1))
-            .or_else(|| {
-                (a.values.len() != b.values.len()).then(|| {
-                    format!(
-                        "{} metrics recorded, {} now",
-                        a.values.len(),
-                        b.values.len()
-                    )
-                })
-            }),
+        (Stream::Metrics(a), Stream::Metrics(b)) => metrics_difference(a, b),
         _ => None,
     };
     found.unwrap_or_else(|| "the encoded messages differ".into())

@@ -8,6 +8,7 @@
 //! every output in a fixed order, so a run is deterministic whatever the
 //! thread count.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -108,6 +109,10 @@ pub struct NodeStats {
     pub mean_ms: f64,
     /// Share of the run's wall time.
     pub share: f64,
+    /// Wall time of the node's own phases over the run, s (see
+    /// [`Node::phase_seconds`]); empty for most nodes.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub phases_s: BTreeMap<String, f64>,
 }
 
 /// What a run did.
@@ -382,6 +387,7 @@ impl Engine {
                 } else {
                     0.0
                 },
+                phases_s: self.nodes[i].phase_seconds().into_iter().collect(),
             })
             .collect();
         Ok(RunReport {

@@ -72,10 +72,18 @@ pub fn dam_break(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         step_ms: vec![],
         metrics: vec![],
     };
-    {
+    let report = {
         let mut obs: [&mut dyn Observer; 1] = [&mut probe];
-        probe_run(&mut engine, steps, &mut obs)?;
-    }
+        probe_run(&mut engine, steps, &mut obs)?
+    };
+    // The solver's phase times (summary.json's `phases_s`), ms per step.
+    let phase_ms = |name: &str| {
+        let s = report
+            .nodes
+            .iter()
+            .find_map(|n| n.phases_s.get(name).copied());
+        s.unwrap_or(f64::NAN) * 1e3 / report.steps.max(1) as f64
+    };
     let m = &probe.metrics;
     let n = m.first().and_then(|x| x.get("particles")).unwrap_or(0.0) as usize;
     let ms = median_ms(probe.step_ms.clone());
@@ -93,11 +101,11 @@ pub fn dam_break(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
                 mean(m, "divergence_iterations"),
             )
             .with("steps", steps)
-            .with("neighbours_ms", mean(m, "neighbours_ms"))
-            .with("divergence_ms", mean(m, "divergence_ms"))
-            .with("forces_ms", mean(m, "forces_ms"))
-            .with("pressure_ms", mean(m, "pressure_ms"))
-            .with("integrate_ms", mean(m, "integrate_ms"))
+            .with("neighbours_ms", phase_ms("neighbours"))
+            .with("divergence_ms", phase_ms("divergence"))
+            .with("forces_ms", phase_ms("forces"))
+            .with("pressure_ms", phase_ms("pressure"))
+            .with("integrate_ms", phase_ms("integrate"))
             .with("outside", outside)
             .with(
                 "threads",
@@ -108,7 +116,6 @@ pub fn dam_break(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     ])
 }
 
-fn probe_run(engine: &mut Engine, steps: u64, obs: &mut [&mut dyn Observer]) -> Result<()> {
-    engine.run(steps, obs, &AtomicBool::new(false))?;
-    Ok(())
+fn probe_run(engine: &mut Engine, steps: u64, obs: &mut [&mut dyn Observer]) -> Result<RunReport> {
+    Ok(engine.run(steps, obs, &AtomicBool::new(false))?)
 }

@@ -180,6 +180,33 @@ fn image_magnets_metrics_round_trip() {
     );
 }
 
+/// Decimal parsing that is not correctly rounded (serde_json's default fast
+/// path) reads some shortest-form doubles one ulp off; a replay then re-records
+/// played-back metrics with other bytes and `--verify` misreports them. The
+/// first value is the dam break's step-0 kinetic energy, which read back as
+/// ...532; the others are random doubles of every magnitude.
+#[test]
+fn metrics_round_trip_bit_exact() {
+    let mut m = Metrics::default();
+    m.push("kinetic_energy", 0.9392368949239531);
+    let mut x = 0x9E37_79B9_7F4A_7C15u64;
+    for i in 0..2000 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let v = f64::from_bits(x);
+        if v.is_finite() {
+            m.push(format!("v{i}"), v);
+        }
+    }
+    let back = round_trip(m.clone().into(), &BTreeMap::new());
+    let back = back.as_metrics().expect("metrics");
+    assert_eq!(back.values.len(), m.values.len());
+    for ((name, a), (_, b)) in m.values.iter().zip(&back.values) {
+        assert_eq!(a.to_bits(), b.to_bits(), "{name}: wrote {a:e}, read {b:e}");
+    }
+}
+
 #[test]
 fn schemas_have_viewer_names_and_no_refs() {
     let pc: Stream = Particles::default().into();

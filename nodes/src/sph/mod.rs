@@ -90,7 +90,7 @@ pub fn info() -> NodeTypeInfo {
             .unit("N/m³"),
     )
     .output(PortSpec::new("particles", StreamType::Particles, "fluid particles: positions, velocities, densities, pressures (stable order)"))
-    .output(PortSpec::new("metrics", StreamType::Metrics, "kinetic energy, density errors, substeps, iterations, max velocity, particles outside"))
+    .output(PortSpec::new("metrics", StreamType::Metrics, "kinetic energy, density errors, substeps, iterations, max velocity, particles outside (no wall times: those go to summary.json)"))
     .param(ParamSpec::choice("scheme", &["dfsph", "wcsph"], "dfsph", "pressure solver: incompressible DFSPH or weakly compressible SPH (Tait)").constant())
     .param(ParamSpec::choice("preset", &["water", "ferrofluid"], "water", "material: water at 20 °C, or Ferrotec EFH-1 oil-based ferrofluid").constant())
     .param(ParamSpec::float("density", "kg/m³", 998.2, "rest density (default: the preset's)").positive().constant().optional())
@@ -139,7 +139,18 @@ pub struct SphNode {
     container: Container,
     preset: Fluid,
     solver: Option<Solver>,
+    /// Wall time of the solver's phases over the run, s (see [`PHASES`]).
+    phase_s: [f64; 5],
 }
+
+/// Names of the solver's phases, in the order of `StepStats::phase_ms`.
+pub const PHASES: [&str; 5] = [
+    "neighbours",
+    "divergence",
+    "forces",
+    "pressure",
+    "integrate",
+];
 
 impl SphNode {
     /// Validates parameters and, for a shape, fills the fluid.
@@ -211,6 +222,7 @@ impl SphNode {
             container,
             preset,
             solver: None,
+            phase_s: [0.0; 5],
         };
         if fluid.str("shape") != "input" {
             let shape = Shape::from_params(fluid).map_err(|e| under("fluid", e))?;
@@ -380,20 +392,21 @@ impl Node for SphNode {
         m.push("wall_crossings", stats.wall_crossings as f64);
         m.push("wall_contacts", stats.wall_contacts as f64);
         m.push("particles", n as f64);
-        for (name, ms) in [
-            "neighbours",
-            "divergence",
-            "forces",
-            "pressure",
-            "integrate",
-        ]
-        .iter()
-        .zip(stats.phase_ms)
-        {
-            m.push(format!("{name}_ms"), ms);
+        // Wall times stay out of the stream (they differ run to run): they
+        // reach summary.json through `phase_seconds`.
+        for (total, ms) in self.phase_s.iter_mut().zip(stats.phase_ms) {
+            *total += ms * 1e-3;
         }
         ctx.emit("particles", out);
         ctx.emit("metrics", m);
         Ok(())
+    }
+
+    fn phase_seconds(&self) -> Vec<(String, f64)> {
+        PHASES
+            .iter()
+            .zip(self.phase_s)
+            .map(|(name, s)| (name.to_string(), s))
+            .collect()
     }
 }

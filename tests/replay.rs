@@ -1,0 +1,82 @@
+//! Determinism and replay: runs of the dam break give the same bytes
+//! whatever the thread count, a replay that recomputes SPH from step 0
+//! reproduces them, and `replay` says only what it knows about damaged or
+//! missing recordings.
+
+use std::path::{Path, PathBuf};
+
+use ferroflow_engine::record::RecordingReader;
+
+use crate::support::*;
+
+/// (topic, step, log time, bytes) of every message.
+fn messages(path: &Path) -> Vec<(String, u64, u64, Vec<u8>)> {
+    RecordingReader::open(path)
+        .unwrap()
+        .read_all()
+        .unwrap()
+        .into_iter()
+        .map(|m| (m.channel.topic.clone(), m.step, m.log_time, m.data))
+        .collect()
+}
+
+/// Runs the dam break for `steps` steps on `threads` threads into `out`.
+fn dam_break(out: &Path, steps: &str, threads: &str) -> PathBuf {
+    let o = ferroflow()
+        .env("RAYON_NUM_THREADS", threads)
+        .args(["run", "graphs/dam_break.yaml", "--quiet", "--steps", steps])
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    out.join("run.mcap")
+}
+
+#[test]
+fn dam_break_gives_the_same_bytes_on_one_or_two_threads_and_replays_bit_identical() {
+    let dir = tempdir();
+    let one = dam_break(&dir.path().join("1"), "30", "1");
+    let two = dam_break(&dir.path().join("2"), "30", "2");
+    let (a, b) = (messages(&one), messages(&two));
+    assert_eq!(a.len(), 60, "30 steps of particles and metrics");
+    for (x, y) in a.iter().zip(&b) {
+        assert!(
+            x == y,
+            "`{}` differs at step {} between 1 and 2 threads",
+            x.0,
+            x.1
+        );
+    }
+    assert_eq!(a.len(), b.len());
+    // No wall-clock values in the recorded metrics (read as plain JSON)...
+    let metrics = a.iter().find(|m| m.0 == "/sph/metrics").unwrap();
+    let json: serde_json::Value = serde_json::from_slice(&metrics.3).unwrap();
+    let names: Vec<&String> = json.as_object().unwrap().keys().collect();
+    assert!(names.iter().any(|n| *n == "kinetic_energy"), "{names:?}");
+    assert!(!names.iter().any(|n| n.ends_with("_ms")), "{names:?}");
+    // ...they went to summary.json.
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("2/summary.json")).unwrap()).unwrap();
+    let phases = &summary["nodes"][0]["phases_s"];
+    assert!(phases["neighbours"].as_f64().unwrap() > 0.0, "{summary}");
+
+    // A replay that recomputes SPH from step 0 reproduces every message.
+    let out = dir.path().join("replay");
+    let o = run_ff(&[
+        "replay",
+        two.to_str().unwrap(),
+        "--recompute",
+        "sph",
+        "--verify",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let s = text(&o);
+    assert!(o.status.success(), "{s}");
+    assert!(s.contains("verify: ok: 60 recomputed messages"), "{s}");
+    assert!(
+        messages(&out.join("run.mcap")) == b,
+        "the replay's recording differs"
+    );
+}

@@ -1,13 +1,14 @@
 //! `ferroflow replay RUN.mcap`: re-run chosen nodes on recorded inputs.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use ferroflow_engine::replay::{ReplayOptions, prepare};
+use ferroflow_engine::record::RecordingReader;
+use ferroflow_engine::replay::{ReplayOptions, ReplaySetup, prepare};
 use ferroflow_engine::run::Observer;
 
 /// Arguments of `ferroflow replay`.
@@ -51,14 +52,14 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
+    // Read the recording's head first: a missing, empty or foreign file is
+    // reported as such before anything is created.
+    let head = RecordingReader::open(&args.recording)?;
     // The plugins of the recording (by their recorded absolute paths; those
     // given with `--plugin` at record time are not in the graph YAML) and
     // any named here.
     let mut plugins = args.plugins.clone();
-    if let Some(run) = ferroflow_engine::record::RecordingReader::open(&args.recording)
-        .ok()
-        .and_then(|r| r.run_info().cloned())
-    {
+    if let Some(run) = head.run_info() {
         plugins.extend(
             run.plugins
                 .iter()
@@ -66,6 +67,7 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
                 .filter(|p| p.exists()),
         );
     }
+    drop(head);
     let registry = crate::run::registry_with_plugins(&plugins)?;
     let out_dir = args.out.clone().unwrap_or_else(|| {
         args.recording
@@ -73,12 +75,8 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
             .map(|p| p.join("replay"))
             .unwrap_or_else(|| PathBuf::from("replay"))
     });
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
     let target = out_dir.join(ferroflow_engine::record::RECORDING_FILE);
-    if !args.no_record
-        && std::fs::canonicalize(&target).ok() == std::fs::canonicalize(&args.recording).ok()
-    {
+    if !args.no_record && same_file(&target, &args.recording) {
         bail!(
             "the replay would overwrite the recording it reads ({}): choose another --out",
             target.display()
@@ -100,6 +98,9 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         crate::record::command_line(),
     )
     .with_context(|| format!("cannot replay {}", args.recording.display()))?;
+    // Created once the replay can start: a refused replay leaves nothing behind.
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
     for w in &setup.warnings {
         eprintln!("warning: {w}");
     }
@@ -157,20 +158,50 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         report.steps.saturating_sub(from_step)
     );
     if args.verify {
-        match setup.verifier.first_difference() {
-            Some(d) => {
-                eprintln!("verify: FAILED: {d}");
-                return Ok(ExitCode::from(1));
-            }
-            None => eprintln!(
-                "verify: ok: {} recomputed messages match the recording",
-                setup.verifier.compared()
-            ),
+        if let Some(d) = setup.verifier.first_difference() {
+            eprintln!("verify: FAILED: {d}");
+            return Ok(ExitCode::from(1));
         }
+        if setup.verifier.compared() == 0 {
+            eprintln!("verify: FAILED: {}", nothing_compared(&setup));
+            return Ok(ExitCode::from(1));
+        }
+        eprintln!(
+            "verify: ok: {} recomputed messages match the recording",
+            setup.verifier.compared()
+        );
     }
     Ok(if report.cancelled {
         ExitCode::from(130)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Both paths name one existing file (a path that does not exist yet is
+/// no file to overwrite).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
+
+/// Why `--verify` compared no message: it proves nothing, so it fails.
+fn nothing_compared(setup: &ReplaySetup) -> String {
+    let mut why = if setup.live.is_empty() {
+        "nothing was recomputed, so nothing was compared: name nodes with --recompute or --set"
+            .to_string()
+    } else {
+        format!(
+            "0 messages compared: the recording holds no message of the recomputed nodes ({}) in steps {}..{}",
+            setup.live.join(", "),
+            setup.from_step,
+            setup.steps
+        )
+    };
+    if let Some(cut) = &setup.scan.truncated {
+        why.push_str(&format!("; {}: {cut}", setup.scan.path.display()));
+    }
+    why
 }

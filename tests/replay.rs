@@ -80,3 +80,117 @@ fn dam_break_gives_the_same_bytes_on_one_or_two_threads_and_replays_bit_identica
         "the replay's recording differs"
     );
 }
+
+/// Runs the lattice pair (16 messages, one chunk per step) into `dir`.
+fn pair_recording(dir: &Path) -> PathBuf {
+    let o = run_ff(&[
+        "run",
+        "graphs/lattice_pair.yaml",
+        "--quiet",
+        "--flush-mb",
+        "0",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    dir.join("run.mcap")
+}
+
+#[test]
+fn verify_fails_when_it_compared_nothing() {
+    let dir = tempdir();
+    let rec = pair_recording(&dir.path().join("run"));
+    let cut = dir.path().join("cut.mcap");
+    std::fs::copy(&rec, &cut).unwrap();
+    let len = std::fs::metadata(&rec).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&cut)
+        .unwrap()
+        .set_len(len / 100)
+        .unwrap();
+    // The cut keeps the head (graph metadata) but no whole chunk.
+    let mut r = RecordingReader::open(&cut).unwrap();
+    assert!(r.run_info().is_some());
+    assert_eq!(r.read_all().unwrap().len(), 0);
+    let out = dir.path().join("replay");
+    let o = run_ff(&[
+        "replay",
+        cut.to_str().unwrap(),
+        "--recompute",
+        "puddle",
+        "--verify",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let s = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{s}");
+    assert!(
+        s.contains("verify: FAILED: 0 messages compared") && s.contains("cut off"),
+        "{s}"
+    );
+    assert!(!s.contains("verify: ok"), "{s}");
+
+    // A replay with nothing live compares nothing either.
+    let o = run_ff(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--verify",
+        "--no-record",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let s = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{s}");
+    assert!(s.contains("verify: FAILED: nothing was recomputed"), "{s}");
+}
+
+/// `replay FILE --out DIR`: fails, names FILE, says `expected`, creates no DIR.
+fn replay_refuses(file: &Path, expected: &str) {
+    let out = file.with_extension("replay");
+    let o = run_ff(&[
+        "replay",
+        file.to_str().unwrap(),
+        "--recompute",
+        "puddle",
+        "--verify",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let s = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{s}");
+    assert!(
+        s.contains(file.to_str().unwrap()) && s.contains(expected),
+        "{s}"
+    );
+    assert!(!s.contains("overwrite") && !s.contains("cut off"), "{s}");
+    assert!(!out.exists(), "{} was created", out.display());
+}
+
+#[test]
+fn replay_names_a_missing_empty_or_foreign_file_and_creates_nothing() {
+    let dir = tempdir();
+    replay_refuses(&dir.path().join("missing.mcap"), "No such file");
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    replay_refuses(&empty, "empty file, not an MCAP recording");
+    let noise = dir.path().join("noise.mcap");
+    let mut x = 0x2545_F491_4F6C_DD1Du64;
+    let bytes: Vec<u8> = (0..4096)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        })
+        .collect();
+    std::fs::write(&noise, bytes).unwrap();
+    replay_refuses(&noise, "not an MCAP file (bad magic)");
+    // `inspect` says the same.
+    let o = run_ff(&["inspect", empty.to_str().unwrap()]);
+    assert!(
+        !o.status.success() && text(&o).contains("empty file, not an MCAP recording"),
+        "{}",
+        text(&o)
+    );
+}

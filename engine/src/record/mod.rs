@@ -82,6 +82,14 @@ pub enum RecordError {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// The file is not an MCAP file at all (empty, or another format).
+    #[error("{}: {message}", path.display())]
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+        /// What it is instead.
+        message: String,
+    },
     /// The file is an MCAP file but not one ferroflow wrote.
     #[error("{}: {message}", path.display())]
     NotARun {

@@ -8,7 +8,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -84,6 +84,48 @@ enum Item {
     Other,
 }
 
+/// Refuses, by name, a file that cannot be an MCAP recording (empty, or
+/// not starting with MCAP's magic bytes), and rewinds it.
+fn check_magic(path: &Path, file: &mut File, len: u64) -> Result<(), RecordError> {
+    let not_mcap = |message: String| RecordError::NotMcap {
+        path: path.to_path_buf(),
+        message,
+    };
+    if len == 0 {
+        return Err(not_mcap("empty file, not an MCAP recording".into()));
+    }
+    let mut head = Vec::with_capacity(mcap::MAGIC.len());
+    let io = |e: std::io::Error| RecordError::Read {
+        path: path.to_path_buf(),
+        source: Box::new(e),
+    };
+    file.by_ref()
+        .take(mcap::MAGIC.len() as u64)
+        .read_to_end(&mut head)
+        .map_err(io)?;
+    file.seek(SeekFrom::Start(0)).map_err(io)?;
+    let hex = |b: &[u8]| {
+        b.iter()
+            .map(|x| format!("{x:02x}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    if !mcap::MAGIC.starts_with(&head) {
+        return Err(not_mcap(format!(
+            "not an MCAP file (bad magic): it starts with {}, an MCAP file with {}",
+            hex(&head),
+            hex(mcap::MAGIC)
+        )));
+    }
+    if head.len() < mcap::MAGIC.len() {
+        return Err(not_mcap(format!(
+            "the file ends inside MCAP's magic bytes ({len} of {}): it was cut off before its first record",
+            mcap::MAGIC.len()
+        )));
+    }
+    Ok(())
+}
+
 impl RecordingReader {
     /// Opens `path` and reads up to the run metadata (or the first message).
     pub fn open(path: &Path) -> Result<RecordingReader, RecordError> {
@@ -91,8 +133,9 @@ impl RecordingReader {
             path: path.to_path_buf(),
             source: Box::new(e),
         };
-        let file = File::open(path).map_err(read)?;
+        let mut file = File::open(path).map_err(read)?;
         let len = file.metadata().map_err(read)?.len();
+        check_magic(path, &mut file, len)?;
         // Bounds every record (and a chunk's decompressed size) well above
         // anything this file can hold, so a chunk whose placeholder length
         // (all ones) was never filled in, in a cut-off write, is refused
@@ -174,12 +217,14 @@ impl RecordingReader {
         Ok(out)
     }
 
-    fn stop(&mut self, why: String) -> Result<Option<Item>, RecordError> {
+    /// Ends reading: `why` says what was found after the readable part;
+    /// `why_none` says it when nothing before it was readable (an error then).
+    fn stop(&mut self, why: String, why_none: String) -> Result<Option<Item>, RecordError> {
         self.done = true;
         if self.records == 0 {
             return Err(RecordError::Read {
                 path: self.path.clone(),
-                source: why.into(),
+                source: why_none.into(),
             });
         }
         self.truncated = Some(why);
@@ -200,12 +245,17 @@ impl RecordingReader {
                     return self.stop(
                         "the file ends inside a record (the run was cut off): read up to its last complete chunk"
                             .into(),
+                        "the file ends inside its first record (the run was cut off before it wrote one)"
+                            .into(),
                     );
                 }
                 Some(Err(e)) => {
-                    return self.stop(format!(
-                        "unreadable data after the last complete chunk ({e}): read up to there"
-                    ));
+                    return self.stop(
+                        format!(
+                            "unreadable data after the last complete chunk ({e}): read up to there"
+                        ),
+                        format!("unreadable data before the first complete record ({e})"),
+                    );
                 }
                 Some(Ok(LinearReadEvent::ReadRequest(n))) => {
                     let buf = self.lr.insert(n);
@@ -247,7 +297,10 @@ impl RecordingReader {
             let record = match mcap::parse_record(opcode, &data) {
                 Ok(r) => r,
                 Err(e) => {
-                    return self.stop(format!("a record does not parse ({e}): read up to there"));
+                    return self.stop(
+                        format!("a record does not parse ({e}): read up to there"),
+                        format!("the first record does not parse ({e})"),
+                    );
                 }
             };
             self.records += 1;

@@ -194,3 +194,54 @@ fn replay_names_a_missing_empty_or_foreign_file_and_creates_nothing() {
         text(&o)
     );
 }
+
+/// The `ferroflow.run` metadata of a recording as an independent reader
+/// (Python's `mcap`) sees it, with its resolved graph parsed.
+fn run_metadata(rec: &Path) -> (serde_json::Value, serde_yaml::Value) {
+    let o = run_python("read_mcap.py", &[rec]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let run = v["metadata_records"]["ferroflow.run"].clone();
+    let graph = serde_yaml::from_str(run["graph_yaml"].as_str().unwrap()).unwrap();
+    (run, graph)
+}
+
+#[test]
+fn the_recorded_graph_has_the_clock_that_ran() {
+    let dir = tempdir();
+    let out = dir.path().join("steps");
+    let o = run_ff(&[
+        "run",
+        "graphs/lattice_pair.yaml",
+        "--quiet",
+        "--steps",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (run, graph) = run_metadata(&out.join("run.mcap"));
+    assert_eq!(run["steps"], "3");
+    let clock = &graph["clock"];
+    assert_eq!(clock["steps"].as_u64(), Some(3), "{clock:?}");
+    assert!(clock.get("duration").is_none(), "{clock:?}");
+    assert_eq!(clock["dt"].as_f64(), Some(0.001), "{clock:?}");
+    // The graph's nodes are untouched.
+    assert_eq!(graph["nodes"][0]["id"].as_str(), Some("sphere"));
+
+    let out = dir.path().join("duration");
+    let o = run_ff(&[
+        "run",
+        "graphs/lattice_pair.yaml",
+        "--quiet",
+        "--duration",
+        "0.004",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (run, graph) = run_metadata(&out.join("run.mcap"));
+    assert_eq!(run["steps"], "4");
+    assert_eq!(graph["clock"]["duration"].as_f64(), Some(0.004));
+    assert!(graph["clock"].get("steps").is_none());
+}

@@ -89,6 +89,44 @@ pub fn load_graph_str(
     finish_validation(spec, &mut diags, registry, PathBuf::from("."))
 }
 
+impl Graph {
+    /// Replaces the clock's span with `steps` or `duration` (the CLI's
+    /// `--steps` / `--duration`), in the clock and in the resolved YAML that
+    /// recordings store, so that the recorded graph is the one that ran.
+    pub fn override_clock_span(&mut self, steps: Option<u64>, duration: Option<f64>) {
+        if steps.is_none() && duration.is_none() {
+            return;
+        }
+        let clock = &mut self.spec.clock;
+        clock.steps = steps;
+        clock.duration = if steps.is_some() { None } else { duration };
+        let Ok(mut doc) = serde_yaml::from_str::<serde_yaml::Value>(&self.spec.resolved_yaml)
+        else {
+            return;
+        };
+        let Some(root) = doc.as_mapping_mut() else {
+            return;
+        };
+        let key = serde_yaml::Value::from("clock");
+        if !root.get(&key).is_some_and(|c| c.is_mapping()) {
+            root.insert(key.clone(), serde_yaml::Mapping::new().into());
+        }
+        let Some(map) = root.get_mut(&key).and_then(|c| c.as_mapping_mut()) else {
+            return;
+        };
+        map.remove("steps");
+        map.remove("duration");
+        match (clock.steps, clock.duration) {
+            (Some(n), _) => map.insert("steps".into(), n.into()),
+            (None, Some(d)) => map.insert("duration".into(), d.into()),
+            (None, None) => None,
+        };
+        if let Ok(text) = serde_yaml::to_string(&doc) {
+            self.spec.resolved_yaml = text;
+        }
+    }
+}
+
 fn finish_validation(
     spec: Option<GraphSpec>,
     diags: &mut Vec<Diagnostic>,

@@ -17,12 +17,13 @@ from mcap_protobuf.decoder import DecoderFactory
 
 
 def main(path):
-    out = {"topics": {}, "metadata": [], "point_cloud": None}
+    out = {"topics": {}, "metadata": [], "metadata_records": {}, "point_cloud": None}
     factory = DecoderFactory()
     with open(path, "rb") as f:
         reader = make_reader(f)
         for m in reader.iter_metadata():
             out["metadata"].append(m.name)
+            out["metadata_records"][m.name] = dict(m.metadata)
         for schema, channel, message in reader.iter_messages():
             t = out["topics"].setdefault(
                 channel.topic,

@@ -60,8 +60,16 @@ enum Command {
         #[arg(long = "plugin", value_name = "PATH")]
         plugin: Vec<PathBuf>,
     },
-    /// Print a JSON Schema of the graph format (for editors).
-    Schema,
+    /// Print a JSON Schema of the graph format (for editors), with the node
+    /// types of plugins: those of --plugin and of a graph's `plugins:`.
+    Schema {
+        /// Graph files whose `plugins:` add node types (the rest of the graph
+        /// is not checked).
+        graphs: Vec<PathBuf>,
+        /// Also describe the node types of a plugin library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugin: Vec<PathBuf>,
+    },
     /// Run the fixed benchmark scenes and print their timings.
     Bench(bench::BenchArgs),
     /// Describe a recording: graph, channels, schemas, counts, time range, sizes.
@@ -80,7 +88,7 @@ fn main() -> ExitCode {
             plugin,
         } => run::validate(&graphs, &set, &plugin),
         Command::Nodes { json, plugin } => run::nodes(json, &plugin),
-        Command::Schema => run::schema(),
+        Command::Schema { graphs, plugin } => run::schema(&graphs, &plugin),
         Command::Bench(args) => bench::bench(args),
         Command::Inspect(args) => inspect::inspect(args),
         Command::Replay(args) => replay::replay(args),

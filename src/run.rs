@@ -106,18 +106,14 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let _log = crate::logging::init(args.trace.as_deref());
     let registry = registry_with_plugins(&args.plugins)?;
     let mut graph = load(&args.graph, &args.set, &registry)?;
-    // --steps / --duration replace whichever of the two the file gave.
-    if let Some(n) = args.steps {
-        graph.spec.clock.steps = Some(n);
-        graph.spec.clock.duration = None;
+    // --steps / --duration replace whichever of the two the file gave
+    // (in the recorded graph too).
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d >= 0.0)
+    {
+        bail!("--duration must be a number of seconds >= 0, got {d}");
     }
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d >= 0.0) {
-            bail!("--duration must be a number of seconds >= 0, got {d}");
-        }
-        graph.spec.clock.steps = None;
-        graph.spec.clock.duration = Some(d);
-    }
+    graph.override_clock_span(args.steps, args.duration);
     let steps = graph.spec.clock.total_steps();
     if steps == 0 {
         bail!(
@@ -329,8 +325,13 @@ fn type_word(t: &ferroflow_engine::params::ParamType) -> String {
     }
 }
 
-pub fn schema() -> Result<ExitCode> {
-    let registry = registry();
+pub fn schema(graphs: &[PathBuf], plugins: &[PathBuf]) -> Result<ExitCode> {
+    let mut registry = registry_with_plugins(plugins)?;
+    for g in graphs {
+        ferroflow_engine::plugin::load_graph_file_plugins(g, &mut registry).map_err(|d| {
+            anyhow::anyhow!("{d}").context(format!("cannot load the plugins of {}", g.display()))
+        })?;
+    }
     let s = ferroflow_engine::schema::graph_schema(&registry);
     outln!("{}", serde_json::to_string_pretty(&s)?);
     Ok(ExitCode::SUCCESS)

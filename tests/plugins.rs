@@ -5,7 +5,7 @@
 //! reported by `validate`.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -601,5 +601,110 @@ fn the_shipped_electromagnet_graph_raises_spikes_only_while_the_current_flows() 
         "4 A: spikes should stand over a millimetre above the surface: spiked top {} m, surface top {} m",
         on.spikes,
         on.surface
+    );
+}
+
+#[test]
+fn a_plugin_named_bare_loads_from_the_graphs_folder_or_the_working_directory_only() {
+    let b = built();
+    let dir = tempdir();
+    let file = b.electromagnet.file_name().unwrap().to_str().unwrap();
+    std::fs::copy(&b.electromagnet, dir.path().join(file)).unwrap();
+    // `plugins: [ferroflow_electromagnet]` beside the graph: the platform's
+    // prefix and suffix are added, in the graph's folder.
+    let bare = coil_graph(Path::new("ferroflow_electromagnet"), "");
+    let graph = write_graph(dir.path(), "coil.yaml", &bare);
+    let o = run_ff(&["validate", graph.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let in_dir = |args: &[&str], env: Option<&Path>| {
+        let mut c = ferroflow();
+        c.current_dir(dir.path()).args(args);
+        if let Some(p) = env {
+            c.env("LD_LIBRARY_PATH", p);
+        }
+        c.output().unwrap()
+    };
+    let o = in_dir(&["validate", "coil.yaml"], None);
+    assert!(o.status.success(), "{}", text(&o));
+    // `--plugin libferroflow_electromagnet.so`: in the working directory.
+    let o = in_dir(&["nodes", "--plugin", file], None);
+    assert!(
+        o.status.success() && text(&o).contains("electromagnet  (plugin"),
+        "{}",
+        text(&o)
+    );
+    // Only that file: a junk file of that name there is refused even when
+    // the system's library search path holds the real library.
+    let elsewhere = tempdir();
+    std::fs::copy(&b.electromagnet, elsewhere.path().join(file)).unwrap();
+    std::fs::write(dir.path().join(file), b"not a library").unwrap();
+    let o = in_dir(&["nodes", "--plugin", file], Some(elsewhere.path()));
+    let t = text(&o);
+    assert!(
+        !o.status.success(),
+        "loaded a library it was not given:\n{t}"
+    );
+    assert!(
+        t.contains(dir.path().to_str().unwrap()) && t.contains(file),
+        "{t}"
+    );
+}
+
+/// `ferroflow schema ARGS` into `dir/NAME.json`; then the shipped
+/// electromagnet graph checked against it by Python's `jsonschema`.
+fn electromagnet_graph_against_schema(dir: &Path, name: &str, args: &[&str]) -> Output {
+    let mut all = vec!["schema"];
+    all.extend_from_slice(args);
+    let o = run_ff(&all);
+    assert!(o.status.success(), "{}", text(&o));
+    let schema = dir.join(format!("{name}.json"));
+    std::fs::write(&schema, &o.stdout).unwrap();
+    let graph = root().join("graphs/electromagnet.yaml");
+    run_python("validate_schema.py", &[&schema, &graph])
+}
+
+#[test]
+fn schema_describes_plugin_node_types_from_plugin_or_a_graphs_plugins() {
+    let lib = release().electromagnet.to_str().unwrap().to_string();
+    let dir = tempdir();
+    let o = electromagnet_graph_against_schema(dir.path(), "builtin", &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("'electromagnet' is not one of"),
+        "{}",
+        text(&o)
+    );
+    for (name, args) in [
+        ("plugin", vec!["--plugin", lib.as_str()]),
+        ("graph", vec!["graphs/electromagnet.yaml"]),
+    ] {
+        let o = electromagnet_graph_against_schema(dir.path(), name, &args);
+        assert!(o.status.success(), "schema {args:?}:\n{}", text(&o));
+        let v: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(dir.path().join(format!("{name}.json"))).unwrap(),
+        )
+        .unwrap();
+        let variants = v["properties"]["nodes"]["items"]["allOf"]
+            .as_array()
+            .unwrap();
+        let coil = variants
+            .iter()
+            .find(|x| x["if"]["properties"]["type"]["const"] == "electromagnet")
+            .expect("an electromagnet variant");
+        let params = &coil["then"]["properties"]["params"]["properties"];
+        assert!(params.get("current").is_some(), "{params}");
+    }
+    // A graph whose plugin does not load is an error with its file and line.
+    let bad = write_graph(
+        dir.path(),
+        "bad.yaml",
+        &coil_graph(Path::new("no_such_plugin"), ""),
+    );
+    let o = run_ff(&["schema", bad.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(
+        t.contains("bad.yaml:2:") && t.contains("cannot read plugin"),
+        "{t}"
     );
 }

@@ -237,20 +237,26 @@ pub fn resolve_library_path(path: &Path) -> PathBuf {
     path.with_file_name(file)
 }
 
-/// Loads the plugin library at `path` (see [`resolve_library_path`]).
+/// Loads the plugin library at `path` (see [`resolve_library_path`]); a
+/// relative path is relative to the working directory. Only that file is
+/// loaded: the dynamic loader is handed its absolute, canonical path, never a
+/// bare name it would look up in the system's library search path.
 pub fn load_plugin(path: &Path) -> Result<Arc<LoadedPlugin>, PluginError> {
     let path = resolve_library_path(path);
-    let bytes = std::fs::read(&path).map_err(|source| PluginError::Read {
+    let read = |source| PluginError::Read {
         path: path.clone(),
         source,
-    })?;
-    let canonical = std::fs::canonicalize(&path).unwrap_or_else(|_| path.clone());
+    };
+    let canonical = std::path::absolute(&path)
+        .and_then(std::fs::canonicalize)
+        .map_err(read)?;
+    let bytes = std::fs::read(&canonical).map_err(read)?;
     let mut loaded = LOADED.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(p) = loaded.get(&canonical).and_then(Weak::upgrade) {
         return Ok(p);
     }
     let hash = blake3::hash(&bytes).to_hex().to_string();
-    let mut plugin = host::open(&path, hash)?;
+    let mut plugin = host::open(&canonical, hash)?;
     // Recordings name the file absolutely: a replay may run from elsewhere.
     plugin.identity.path = canonical.clone();
     let plugin = Arc::new(plugin);
@@ -258,6 +264,28 @@ pub fn load_plugin(path: &Path) -> Result<Arc<LoadedPlugin>, PluginError> {
     loaded.retain(|_, w| w.strong_count() > 0);
     loaded.insert(canonical, Arc::downgrade(&plugin));
     Ok(plugin)
+}
+
+/// Loads the `plugins:` of the graph file at `path` (relative to its folder)
+/// into `registry`, without validating the rest of the graph: for
+/// `ferroflow schema GRAPH`, whose graph may be half written. Fails when the
+/// file does not parse or a library does not load, with file and line.
+pub fn load_graph_file_plugins(
+    path: &Path,
+    registry: &mut Registry,
+) -> Result<(), crate::spec::Diagnostics> {
+    let (spec, mut diags) = crate::spec::read_graph_file(path, &[]);
+    let Some(spec) = spec else {
+        return Err(crate::spec::Diagnostics(diags));
+    };
+    diags.clear();
+    let graph_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let (reg, _, _) = load_graph_plugins(registry, &spec, &graph_dir, &mut diags);
+    if !diags.is_empty() {
+        return Err(crate::spec::Diagnostics(diags));
+    }
+    *registry = reg.into_owned();
+    Ok(())
 }
 
 /// Loads each library and registers its node types into `registry`

@@ -319,7 +319,23 @@ fn a_cut_file_with_the_header_only_still_opens() {
     // Not an MCAP file at all is an error, not a warning.
     std::fs::write(&cut_path, b"hello world, not mcap").unwrap();
     let e = RecordingScan::scan(&cut_path).unwrap_err();
-    assert!(format!("{e}").contains("cannot read recording"), "{e}");
+    assert!(
+        format!("{e}").contains("not an MCAP file (bad magic)"),
+        "{e}"
+    );
+    std::fs::write(&cut_path, b"").unwrap();
+    let e = RecordingScan::scan(&cut_path).unwrap_err();
+    assert!(
+        format!("{e}").contains("empty file, not an MCAP recording"),
+        "{e}"
+    );
+    // Cut inside the magic bytes: too short to tell, so it says that.
+    std::fs::write(&cut_path, &mcap::MAGIC[..3]).unwrap();
+    let e = RecordingScan::scan(&cut_path).unwrap_err();
+    assert!(
+        format!("{e}").contains("cut off before its first record"),
+        "{e}"
+    );
 }
 
 #[test]

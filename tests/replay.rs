@@ -245,3 +245,41 @@ fn the_recorded_graph_has_the_clock_that_ran() {
     assert_eq!(graph["clock"]["duration"].as_f64(), Some(0.004));
     assert!(graph["clock"].get("steps").is_none());
 }
+
+#[test]
+fn verify_compares_only_the_steps_a_node_records() {
+    let dir = tempdir();
+    let yaml = std::fs::read_to_string(root().join("graphs/lattice_pair.yaml"))
+        .unwrap()
+        .replace(
+            "  - id: puddle\n    type: lattice\n",
+            "  - id: puddle\n    type: lattice\n    record: { every: 3 }\n",
+        );
+    assert!(yaml.contains("every: 3"));
+    let graph = dir.path().join("pair.yaml");
+    std::fs::write(&graph, yaml).unwrap();
+    let out = dir.path().join("run");
+    let o = run_ff(&[
+        "run",
+        graph.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rec = out.join("run.mcap");
+    // 8 steps of the sphere, steps 0, 3 and 6 of the puddle.
+    assert_eq!(messages(&rec).len(), 11);
+    let o = run_ff(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--recompute",
+        "puddle",
+        "--verify",
+        "--out",
+        dir.path().join("replay").to_str().unwrap(),
+    ]);
+    let s = text(&o);
+    assert!(o.status.success(), "{s}");
+    assert!(s.contains("verify: ok: 3 recomputed messages"), "{s}");
+}

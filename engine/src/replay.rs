@@ -482,6 +482,13 @@ impl Observer for Verifier {
         if step < self.from_step || !self.live_topics.contains(&t) {
             return Ok(());
         }
+        // Only what the recorder kept can be compared (`record: {every: ...}`).
+        let kept = g.recorded[port]
+            && g.record_every
+                .is_none_or(|e| e.due(step, graph.spec.clock.dt));
+        if !kept {
+            return Ok(());
+        }
         let recorded = {
             let mut s = lock(&self.source);
             s.advance_to(step)?;

@@ -52,55 +52,7 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
-    // Read the recording's head first: a missing, empty or foreign file is
-    // reported as such before anything is created.
-    let head = RecordingReader::open(&args.recording)?;
-    // The plugins of the recording (by their recorded absolute paths; those
-    // given with `--plugin` at record time are not in the graph YAML) and
-    // any named here.
-    let mut plugins = args.plugins.clone();
-    if let Some(run) = head.run_info() {
-        plugins.extend(
-            run.plugins
-                .iter()
-                .map(|p| p.path.clone())
-                .filter(|p| p.exists()),
-        );
-    }
-    drop(head);
-    let registry = crate::run::registry_with_plugins(&plugins)?;
-    let out_dir = args.out.clone().unwrap_or_else(|| {
-        args.recording
-            .parent()
-            .map(|p| p.join("replay"))
-            .unwrap_or_else(|| PathBuf::from("replay"))
-    });
-    let target = out_dir.join(ferroflow_engine::record::RECORDING_FILE);
-    if !args.no_record && same_file(&target, &args.recording) {
-        bail!(
-            "the replay would overwrite the recording it reads ({}): choose another --out",
-            target.display()
-        );
-    }
-    let opts = ReplayOptions {
-        recompute: args.recompute.clone(),
-        set: args.set.clone(),
-        only_named: args.only,
-        from: args.from,
-        to: args.to,
-        allow_plugin_change: args.allow_plugin_change,
-    };
-    let mut setup = prepare(
-        &args.recording,
-        &registry,
-        &opts,
-        Some(&out_dir),
-        crate::record::command_line(),
-    )
-    .with_context(|| format!("cannot replay {}", args.recording.display()))?;
-    // Created once the replay can start: a refused replay leaves nothing behind.
-    std::fs::create_dir_all(&out_dir)
-        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    let (mut setup, out_dir) = plan(&args)?;
     for w in &setup.warnings {
         eprintln!("warning: {w}");
     }
@@ -157,25 +109,87 @@ pub fn replay(args: ReplayArgs) -> Result<ExitCode> {
         "{} steps replayed (live from step {from_step})",
         report.steps.saturating_sub(from_step)
     );
-    if args.verify {
-        if let Some(d) = setup.verifier.first_difference() {
-            eprintln!("verify: FAILED: {d}");
-            return Ok(ExitCode::from(1));
-        }
-        if setup.verifier.compared() == 0 {
-            eprintln!("verify: FAILED: {}", nothing_compared(&setup));
-            return Ok(ExitCode::from(1));
-        }
-        eprintln!(
-            "verify: ok: {} recomputed messages match the recording",
-            setup.verifier.compared()
-        );
+    if args.verify && !verified(&setup) {
+        return Ok(ExitCode::from(1));
     }
     Ok(if report.cancelled {
         ExitCode::from(130)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Reads the recording, loads its plugins and prepares the replay; creates
+/// the output directory only once all of that worked.
+fn plan(args: &ReplayArgs) -> Result<(ReplaySetup, PathBuf)> {
+    // Read the recording's head first: a missing, empty or foreign file is
+    // reported as such before anything is created.
+    let head = RecordingReader::open(&args.recording)?;
+    // The plugins of the recording (by their recorded absolute paths; those
+    // given with `--plugin` at record time are not in the graph YAML) and
+    // any named here.
+    let mut plugins = args.plugins.clone();
+    if let Some(run) = head.run_info() {
+        plugins.extend(
+            run.plugins
+                .iter()
+                .map(|p| p.path.clone())
+                .filter(|p| p.exists()),
+        );
+    }
+    drop(head);
+    let registry = crate::run::registry_with_plugins(&plugins)?;
+    let out_dir = args.out.clone().unwrap_or_else(|| {
+        args.recording
+            .parent()
+            .map(|p| p.join("replay"))
+            .unwrap_or_else(|| PathBuf::from("replay"))
+    });
+    let target = out_dir.join(ferroflow_engine::record::RECORDING_FILE);
+    if !args.no_record && same_file(&target, &args.recording) {
+        bail!(
+            "the replay would overwrite the recording it reads ({}): choose another --out",
+            target.display()
+        );
+    }
+    let opts = ReplayOptions {
+        recompute: args.recompute.clone(),
+        set: args.set.clone(),
+        only_named: args.only,
+        from: args.from,
+        to: args.to,
+        allow_plugin_change: args.allow_plugin_change,
+    };
+    let setup = prepare(
+        &args.recording,
+        &registry,
+        &opts,
+        Some(&out_dir),
+        crate::record::command_line(),
+    )
+    .with_context(|| format!("cannot replay {}", args.recording.display()))?;
+    // Created once the replay can start: a refused replay leaves nothing behind.
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    Ok((setup, out_dir))
+}
+
+/// Prints the verdict of `--verify`: false on a difference, and when it
+/// compared nothing (that proves nothing).
+fn verified(setup: &ReplaySetup) -> bool {
+    if let Some(d) = setup.verifier.first_difference() {
+        eprintln!("verify: FAILED: {d}");
+        return false;
+    }
+    if setup.verifier.compared() == 0 {
+        eprintln!("verify: FAILED: {}", nothing_compared(setup));
+        return false;
+    }
+    eprintln!(
+        "verify: ok: {} recomputed messages match the recording",
+        setup.verifier.compared()
+    );
+    true
 }
 
 /// Both paths name one existing file (a path that does not exist yet is

@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use anyhow::Context;
+
 use tracing_subscriber::prelude::*;
 use tracing_subscriber::{EnvFilter, fmt};
 
@@ -12,7 +14,9 @@ pub struct LogGuard {
 }
 
 /// Installs the global subscriber. Logs go to stderr (default level `warn`).
-pub fn init(trace: Option<&Path>) -> LogGuard {
+/// Fails, naming the file, when the trace file cannot be created (the
+/// tracing-chrome layer would panic on it).
+pub fn init(trace: Option<&Path>) -> anyhow::Result<LogGuard> {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn"));
     let stderr = fmt::layer()
         .with_writer(std::io::stderr)
@@ -20,8 +24,11 @@ pub fn init(trace: Option<&Path>) -> LogGuard {
         .with_filter(filter);
     let (chrome, guard) = match trace {
         Some(path) => {
+            let file = std::fs::File::create(path).with_context(|| {
+                format!("cannot create the trace file {} (--trace)", path.display())
+            })?;
             let (layer, guard) = tracing_chrome::ChromeLayerBuilder::new()
-                .file(path)
+                .writer(file)
                 .include_args(true)
                 .build();
             (Some(layer), Some(guard))
@@ -32,5 +39,5 @@ pub fn init(trace: Option<&Path>) -> LogGuard {
         .with(stderr)
         .with(chrome)
         .try_init();
-    LogGuard { _chrome: guard }
+    Ok(LogGuard { _chrome: guard })
 }

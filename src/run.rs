@@ -103,7 +103,7 @@ impl Observer for Progress {
 }
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
-    let _log = crate::logging::init(args.trace.as_deref());
+    let _log = crate::logging::init(args.trace.as_deref())?;
     let registry = registry_with_plugins(&args.plugins)?;
     let mut graph = load(&args.graph, &args.set, &registry)?;
     // --steps / --duration replace whichever of the two the file gave

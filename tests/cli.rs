@@ -153,3 +153,22 @@ fn unwritable_output_directory_is_a_clear_error() {
         text(&o)
     );
 }
+
+#[test]
+fn an_uncreatable_trace_file_is_a_clear_error() {
+    let o = run_ff(&[
+        "run",
+        "graphs/lattice_sphere.yaml",
+        "--quiet",
+        "--no-record",
+        "--trace",
+        "/nonexistent-dir/trace.json",
+    ]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("cannot create the trace file /nonexistent-dir/trace.json (--trace)"),
+        "{t}"
+    );
+    assert!(!t.contains("panicked"), "{t}");
+}

@@ -20,13 +20,16 @@ fn messages(path: &Path) -> Vec<(String, u64, u64, Vec<u8>)> {
         .collect()
 }
 
-/// Runs the dam break for `steps` steps on `threads` threads into `out`.
+/// Runs the dam break for `steps` steps on `threads` threads into `out`,
+/// with a trace in `out.trace.json`.
 fn dam_break(out: &Path, steps: &str, threads: &str) -> PathBuf {
     let o = ferroflow()
         .env("RAYON_NUM_THREADS", threads)
         .args(["run", "graphs/dam_break.yaml", "--quiet", "--steps", steps])
         .arg("--out")
         .arg(out)
+        .arg("--trace")
+        .arg(out.with_extension("trace.json"))
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
@@ -60,6 +63,16 @@ fn dam_break_gives_the_same_bytes_on_one_or_two_threads_and_replays_bit_identica
         serde_json::from_slice(&std::fs::read(dir.path().join("2/summary.json")).unwrap()).unwrap();
     let phases = &summary["nodes"][0]["phases_s"];
     assert!(phases["neighbours"].as_f64().unwrap() > 0.0, "{summary}");
+    // ...and to the trace, step by step.
+    let trace = std::fs::read_to_string(dir.path().join("2.trace.json")).unwrap();
+    let trace: serde_json::Value = serde_json::from_str(&trace).unwrap();
+    let phase_events = trace
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["args"]["message"] == "sph phases" && e["args"]["neighbours_ms"].is_string())
+        .count();
+    assert_eq!(phase_events, 30);
 
     // A replay that recomputes SPH from step 0 reproduces every message.
     let out = dir.path().join("replay");

@@ -397,6 +397,23 @@ impl Node for SphNode {
         for (total, ms) in self.phase_s.iter_mut().zip(stats.phase_ms) {
             *total += ms * 1e-3;
         }
+        // ...and to the trace (`--trace`) and `RUST_LOG=debug`, step by step.
+        let [
+            neighbours_ms,
+            divergence_ms,
+            forces_ms,
+            pressure_ms,
+            integrate_ms,
+        ] = stats.phase_ms;
+        tracing::debug!(
+            step = ctx.step,
+            neighbours_ms,
+            divergence_ms,
+            forces_ms,
+            pressure_ms,
+            integrate_ms,
+            "sph phases"
+        );
         ctx.emit("particles", out);
         ctx.emit("metrics", m);
         Ok(())

@@ -103,21 +103,17 @@ impl Observer for Progress {
 }
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
-    let _log = crate::logging::init(args.trace.as_deref());
+    let _log = crate::logging::init(args.trace.as_deref())?;
     let registry = registry_with_plugins(&args.plugins)?;
     let mut graph = load(&args.graph, &args.set, &registry)?;
-    // --steps / --duration replace whichever of the two the file gave.
-    if let Some(n) = args.steps {
-        graph.spec.clock.steps = Some(n);
-        graph.spec.clock.duration = None;
+    // --steps / --duration replace whichever of the two the file gave
+    // (in the recorded graph too).
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d >= 0.0)
+    {
+        bail!("--duration must be a number of seconds >= 0, got {d}");
     }
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d >= 0.0) {
-            bail!("--duration must be a number of seconds >= 0, got {d}");
-        }
-        graph.spec.clock.steps = None;
-        graph.spec.clock.duration = Some(d);
-    }
+    graph.override_clock_span(args.steps, args.duration);
     let steps = graph.spec.clock.total_steps();
     if steps == 0 {
         bail!(
@@ -223,6 +219,15 @@ fn print_summary(report: &RunReport, wall: f64) {
             n.mean_ms,
             n.share * 100.0
         );
+        if !n.phases_s.is_empty() {
+            let per_call = |s: f64| s * 1e3 / n.calls.max(1) as f64;
+            let phases: Vec<String> = n
+                .phases_s
+                .iter()
+                .map(|(name, s)| format!("{name} {:.3}", per_call(*s)))
+                .collect();
+            eprintln!("{:<20} mean ms: {}", "", phases.join(", "));
+        }
     }
 }
 
@@ -320,8 +325,13 @@ fn type_word(t: &ferroflow_engine::params::ParamType) -> String {
     }
 }
 
-pub fn schema() -> Result<ExitCode> {
-    let registry = registry();
+pub fn schema(graphs: &[PathBuf], plugins: &[PathBuf]) -> Result<ExitCode> {
+    let mut registry = registry_with_plugins(plugins)?;
+    for g in graphs {
+        ferroflow_engine::plugin::load_graph_file_plugins(g, &mut registry).map_err(|d| {
+            anyhow::anyhow!("{d}").context(format!("cannot load the plugins of {}", g.display()))
+        })?;
+    }
     let s = ferroflow_engine::schema::graph_schema(&registry);
     outln!("{}", serde_json::to_string_pretty(&s)?);
     Ok(ExitCode::SUCCESS)

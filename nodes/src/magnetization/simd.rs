@@ -671,7 +671,10 @@ mod tests {
         let mut s = Sources::default();
         for _ in 0..200 {
             let p = glam::DVec3::new(rnd(8e-3), rnd(8e-3), rnd(8e-3)).as_vec3();
-            s.push(p, glam::DVec3::new(rnd(2e-9), rnd(2e-9), rnd(2e-9)).as_vec3());
+            s.push(
+                p,
+                glam::DVec3::new(rnd(2e-9), rnd(2e-9), rnd(2e-9)).as_vec3(),
+            );
         }
         let cells: Vec<Multipole> = (0..50)
             .map(|k| Multipole {

@@ -189,16 +189,7 @@ fn a_cut_recording_is_read_up_to_its_last_complete_chunk() {
     assert_eq!(messages(&cut), full[..got]);
 
     let out = dir.path().join("replay");
-    let o = run_ff(&[
-        "replay",
-        cut.to_str().unwrap(),
-        "--recompute",
-        "puddle",
-        "--verify",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let s = text(&o);
+    let (o, s) = replay_verify(&cut, "puddle", &out);
     assert!(o.status.success(), "{s}");
     assert!(s.contains("warning:") && s.contains("verify: ok"), "{s}");
     assert_eq!(messages(&out.join("run.mcap")).len(), got);
@@ -210,16 +201,7 @@ fn replay_verify_passes_unchanged_and_names_the_topic_after_a_change() {
     let rec = run_graph("graphs/lattice_pair.yaml", dir.path(), &[]);
     let r = rec.to_str().unwrap();
     let out = dir.path().join("replay");
-    let o = run_ff(&[
-        "replay",
-        r,
-        "--recompute",
-        "puddle",
-        "--verify",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let s = text(&o);
+    let (o, s) = replay_verify(&rec, "puddle", &out);
     assert!(o.status.success(), "{s}");
     assert!(
         s.contains("live: puddle") && s.contains("verify: ok: 8 recomputed messages"),

@@ -76,16 +76,7 @@ fn dam_break_gives_the_same_bytes_on_one_or_two_threads_and_replays_bit_identica
 
     // A replay that recomputes SPH from step 0 reproduces every message.
     let out = dir.path().join("replay");
-    let o = run_ff(&[
-        "replay",
-        two.to_str().unwrap(),
-        "--recompute",
-        "sph",
-        "--verify",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let s = text(&o);
+    let (o, s) = replay_verify(&two, "sph", &out);
     assert!(o.status.success(), "{s}");
     assert!(s.contains("verify: ok: 60 recomputed messages"), "{s}");
     assert!(
@@ -127,16 +118,7 @@ fn verify_fails_when_it_compared_nothing() {
     assert!(r.run_info().is_some());
     assert_eq!(r.read_all().unwrap().len(), 0);
     let out = dir.path().join("replay");
-    let o = run_ff(&[
-        "replay",
-        cut.to_str().unwrap(),
-        "--recompute",
-        "puddle",
-        "--verify",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let s = text(&o);
+    let (o, s) = replay_verify(&cut, "puddle", &out);
     assert_eq!(o.status.code(), Some(1), "{s}");
     assert!(
         s.contains("verify: FAILED: 0 messages compared") && s.contains("cut off"),
@@ -161,16 +143,7 @@ fn verify_fails_when_it_compared_nothing() {
 /// `replay FILE --out DIR`: fails, names FILE, says `expected`, creates no DIR.
 fn replay_refuses(file: &Path, expected: &str) {
     let out = file.with_extension("replay");
-    let o = run_ff(&[
-        "replay",
-        file.to_str().unwrap(),
-        "--recompute",
-        "puddle",
-        "--verify",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let s = text(&o);
+    let (o, s) = replay_verify(file, "puddle", &out);
     assert_eq!(o.status.code(), Some(1), "{s}");
     assert!(
         s.contains(file.to_str().unwrap()) && s.contains(expected),

@@ -34,6 +34,22 @@ pub fn text(o: &Output) -> String {
     )
 }
 
+/// `ferroflow replay REC --recompute NODE --verify --out OUT`: its output
+/// and that output as text.
+pub fn replay_verify(rec: &Path, node: &str, out: &Path) -> (Output, String) {
+    let o = run_ff(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--recompute",
+        node,
+        "--verify",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let s = text(&o);
+    (o, s)
+}
+
 /// A fresh temporary directory, removed when dropped.
 pub fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temporary directory")

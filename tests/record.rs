@@ -3,20 +3,12 @@
 //! read them whole or cut off, `replay --verify` catches a change, and two
 //! runs give the same message bytes whatever the thread count.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Output;
 
 use ferroflow_engine::record::RecordingReader;
 
 use crate::support::*;
-
-fn run_graph(graph: &str, out: &Path, extra: &[&str]) -> PathBuf {
-    let mut args = vec!["run", graph, "--quiet", "--out", out.to_str().unwrap()];
-    args.extend_from_slice(extra);
-    let o = run_ff(&args);
-    assert!(o.status.success(), "{}", text(&o));
-    out.join("run.mcap")
-}
 
 fn inspect_json(path: &Path) -> (serde_json::Value, Output) {
     let o = run_ff(&["inspect", path.to_str().unwrap(), "--json"]);
@@ -25,17 +17,6 @@ fn inspect_json(path: &Path) -> (serde_json::Value, Output) {
         serde_json::from_slice(&o.stdout).expect("inspect --json prints JSON"),
         o,
     )
-}
-
-/// (topic, step, log time, bytes) of every message.
-fn messages(path: &Path) -> Vec<(String, u64, u64, Vec<u8>)> {
-    RecordingReader::open(path)
-        .unwrap()
-        .read_all()
-        .unwrap()
-        .into_iter()
-        .map(|m| (m.channel.topic.clone(), m.step, m.log_time, m.data))
-        .collect()
 }
 
 #[test]

@@ -9,17 +9,6 @@ use ferroflow_engine::record::RecordingReader;
 
 use crate::support::*;
 
-/// (topic, step, log time, bytes) of every message.
-fn messages(path: &Path) -> Vec<(String, u64, u64, Vec<u8>)> {
-    RecordingReader::open(path)
-        .unwrap()
-        .read_all()
-        .unwrap()
-        .into_iter()
-        .map(|m| (m.channel.topic.clone(), m.step, m.log_time, m.data))
-        .collect()
-}
-
 /// Runs the dam break for `steps` steps on `threads` threads into `out`,
 /// with a trace in `out.trace.json`.
 fn dam_break(out: &Path, steps: &str, threads: &str) -> PathBuf {
@@ -244,16 +233,7 @@ fn verify_compares_only_the_steps_a_node_records() {
     assert!(yaml.contains("every: 3"));
     let graph = dir.path().join("pair.yaml");
     std::fs::write(&graph, yaml).unwrap();
-    let out = dir.path().join("run");
-    let o = run_ff(&[
-        "run",
-        graph.to_str().unwrap(),
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let rec = out.join("run.mcap");
+    let rec = run_graph(graph.to_str().unwrap(), &dir.path().join("run"), &[]);
     // 8 steps of the sphere, steps 0, 3 and 6 of the puddle.
     assert_eq!(messages(&rec).len(), 11);
     let o = run_ff(&[

@@ -5,6 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use ferroflow_engine::record::RecordingReader;
+
 /// The repository root.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -48,6 +50,27 @@ pub fn replay_verify(rec: &Path, node: &str, out: &Path) -> (Output, String) {
     ]);
     let s = text(&o);
     (o, s)
+}
+
+/// Runs `ferroflow run GRAPH --quiet --out OUT EXTRA…`, asserting success;
+/// returns the recording's path.
+pub fn run_graph(graph: &str, out: &Path, extra: &[&str]) -> PathBuf {
+    let mut args = vec!["run", graph, "--quiet", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = run_ff(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    out.join("run.mcap")
+}
+
+/// (topic, step, log time, bytes) of every message.
+pub fn messages(path: &Path) -> Vec<(String, u64, u64, Vec<u8>)> {
+    RecordingReader::open(path)
+        .unwrap()
+        .read_all()
+        .unwrap()
+        .into_iter()
+        .map(|m| (m.channel.topic.clone(), m.step, m.log_time, m.data))
+        .collect()
 }
 
 /// A fresh temporary directory, removed when dropped.

@@ -181,6 +181,70 @@ mod graph {
         }
     }
 
+    /// The spikes node's (supercriticality, square) metrics per step.
+    #[derive(Default)]
+    struct Pattern(Vec<(f64, f64)>);
+    impl Observer for Pattern {
+        fn name(&self) -> &str {
+            "pattern"
+        }
+        fn on_output(
+            &mut self,
+            g: &Graph,
+            node: usize,
+            port: usize,
+            _: u64,
+            _: f64,
+            v: &Arc<Stream>,
+        ) -> Result<(), BoxError> {
+            let n = &g.nodes[node];
+            if let ("spikes", "metrics", Stream::Metrics(m)) = (
+                n.id.as_str(),
+                n.info.outputs[port].name.as_str(),
+                v.as_ref(),
+            ) {
+                self.0
+                    .push((m.get("supercriticality").unwrap(), m.get("square").unwrap()));
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn pattern_auto_turns_square_above_the_threshold_and_back_only_below_it_minus_the_hysteresis() {
+        // H_c = M_c/χ ≈ 7,937 A/m for the default fluid (χ 0.8, as the layer's
+        // M = 0.8 H), so M/M_c = H/H_c: 1.1, 1.25, 1.35, 1.25, 1.21, 1.15, 1.25.
+        // A frame's M/M_c sets the next frame's pattern.
+        let hc = 7936.7;
+        let ratios = [1.1, 1.25, 1.35, 1.25, 1.21, 1.15, 1.25];
+        let keys: Vec<String> = ratios
+            .iter()
+            .enumerate()
+            .map(|(i, r)| format!("[{:.1}, {}]", i as f64 * 0.1, r * hc))
+            .collect();
+        let yaml = format!(
+            "clock: {{dt: 0.1, steps: 7}}\nnodes:\n  - id: frame\n    type: flat_layer_frame\n    params: {{field: {{keys: [{}]}}}}\n  - id: spikes\n    type: spikes\n    params: {{pattern: auto, square_above: 1.3, square_hysteresis: 0.1}}\n    inputs: {{mesh: frame/mesh, particles: frame/particles, h: frame/h, m: frame/m, magnets: frame/magnets}}\n",
+            keys.join(", ")
+        );
+        let reg = registry();
+        let graph = load_graph_str(&yaml, "auto.yaml", &[], &reg).unwrap_or_else(|d| panic!("{d}"));
+        let mut engine = Engine::new(graph, &reg, None).unwrap_or_else(|d| panic!("{d}"));
+        let mut cap = Pattern::default();
+        engine
+            .run(7, &mut [&mut cap], &AtomicBool::new(false))
+            .unwrap();
+        let c = cap.0;
+        assert_eq!(c.len(), 7, "{c:?}");
+        for ((sup, _), r) in c.iter().zip(ratios) {
+            assert!(
+                (sup / r - 1.0).abs() < 0.01,
+                "M/M_c {sup} against {r}: {c:?}"
+            );
+        }
+        let square: Vec<f64> = c.iter().map(|x| x.1).collect();
+        assert_eq!(square, [0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0], "{c:?}");
+    }
+
     #[test]
     fn fading_field_flattens_the_surface_in_a_yaml_graph() {
         // Fig. 10: the field falls from 2 H_c through H_c to zero; H_c = M_c/χ ≈ 7.94 kA/m.

@@ -57,6 +57,37 @@ impl FluidParams {
     }
 }
 
+/// The critical magnetization M_c at a surface point (Eq. 16).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Critical {
+    /// One value everywhere (the `m_c` parameter), A/m.
+    Fixed(f64),
+    /// Eq. 16 with the particles' secant susceptibility |M|/|H| at the
+    /// point in γ = 1 + χ: χ itself for a linear fluid, less where the
+    /// Langevin law saturates (so a higher M_c there). The secant, not
+    /// Rosensweig's √(μ_chord μ_tangent), because the tangent is not in the
+    /// streams the node reads (for the graphs' Langevin fluid, χ0 1.5 and
+    /// Ms 30 kA/m, at M = M_c: secant 1.45, tangent 1.37, M_c 0.25 % apart).
+    Secant(FluidParams),
+}
+
+impl Critical {
+    /// M_c, A/m, where the field is `h` (A/m) and |M| is `m` (A/m).
+    pub fn at(&self, h: f32, m: f32) -> f64 {
+        match self {
+            Critical::Fixed(m_c) => *m_c,
+            Critical::Secant(f) => {
+                let chi = if h > 0.0 && m > 0.0 {
+                    (m / h) as f64
+                } else {
+                    f.susceptibility
+                };
+                critical_magnetization(f.delta_rho(), f.gravity, f.surface_tension, 1.0 + chi)
+            }
+        }
+    }
+}
+
 /// Critical wavenumber of the normal-field instability, k_c = √(Δρ g / σ), 1/m.
 /// `delta_rho` kg/m³, `g` m/s², `sigma` N/m.
 pub fn critical_wavenumber(delta_rho: f64, g: f64, sigma: f64) -> f64 {
@@ -111,6 +142,29 @@ mod tests {
         let bc = (2.0 * MU0 * (1.0 + chi) * (2.0 + chi) * 265.1586f64.sqrt() / (chi * chi)).sqrt();
         assert!((MU0 * (1.0 + chi) * mc / chi - bc).abs() < 1e-5 * bc);
         assert!((EXAMPLE.critical_field() - 7936.7).abs() < 3.0);
+    }
+
+    #[test]
+    fn local_critical_magnetization_uses_the_secant_susceptibility() {
+        let f = FluidParams {
+            susceptibility: 1.5,
+            ..FluidParams::OIL_BASED
+        };
+        let nominal = f.critical_magnetization();
+        let c = Critical::Secant(f);
+        // A linear fluid: |M|/|H| = χ everywhere, M_c as Eq. 16 at χ.
+        let h = 5000.0f32;
+        assert!((c.at(h, 1.5 * h) - nominal).abs() < 1e-6 * nominal);
+        // Langevin, χ0 1.5, Ms 30 kA/m, at H = 60 kA/m: ξ = 3χ0H/Ms = 9,
+        // M = Ms (coth 9 − 1/9) = 26,667 A/m, secant 0.444: γ = 1.444 and
+        // M_c² grows by (1 + 1/1.444)/(1 + 1/2.5) = 1.2088, M_c by 9.95 %.
+        let xi = 9.0f64;
+        let m = 30000.0 * (1.0 / xi.tanh() - 1.0 / xi);
+        let up = c.at(60000.0, m as f32) / nominal;
+        assert!((up - 1.0995).abs() < 2e-4, "M_c ratio {up}");
+        // No field (outside the fluid): the nominal value; a fixed override everywhere.
+        assert_eq!(c.at(0.0, 0.0), nominal);
+        assert_eq!(Critical::Fixed(7000.0).at(h, 1.0), 7000.0);
     }
 
     #[test]

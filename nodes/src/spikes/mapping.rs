@@ -18,6 +18,7 @@ use std::collections::{HashMap, HashSet};
 use ferroflow_engine::stream::Magnets;
 use glam::{DVec2, Quat, Vec3};
 
+use super::fluid::Critical;
 use super::grid::{PointGrid, TriangleGrid};
 use super::pattern::Pattern;
 use super::sample::ParticleSampler;
@@ -57,8 +58,8 @@ pub struct TraceContext<'a> {
     pub magnets: &'a Magnets,
     /// The height field.
     pub pattern: &'a Pattern,
-    /// Threshold of the mapping area, A/m.
-    pub m_c: f32,
+    /// Threshold of the mapping area: M_c at a point.
+    pub critical: Critical,
     /// Most tips per axis.
     pub max_rings: usize,
     /// Angle of the first axis about the surface normal, rad, measured from `up`-rotated +x.
@@ -68,6 +69,12 @@ pub struct TraceContext<'a> {
 }
 
 impl TraceContext<'_> {
+    /// Whether |M| at `x` exceeds M_c there (the mapping area).
+    pub fn above_critical(&self, x: Vec3) -> bool {
+        let f = self.sampler.at(x);
+        f.m as f64 > self.critical.at(f.h.length(), f.m)
+    }
+
     /// Unit direction of the field line at `x`: the sources' field, else the particles' H.
     pub fn field_direction(&self, x: Vec3) -> Option<Vec3> {
         self.magnets
@@ -105,7 +112,7 @@ pub fn origin_on_axis(
     reach: f32,
 ) -> Option<(Vec3, Vec3)> {
     let (p, n) = surface.project(position, axis, reach)?;
-    (ctx.sampler.at(p).m > ctx.m_c).then_some((p, n))
+    ctx.above_critical(p).then_some((p, n))
 }
 
 /// Tip positions bucketed by cells of the minimum separation, to keep a
@@ -170,7 +177,7 @@ fn place(
         .or_else(|| surface.project(guess, fallback, tmax));
     match hit {
         Some((p, np)) if (0.3 * l..=3.0 * l).contains(&p.distance(from)) => {
-            (p, ctx.sampler.at(p).m > ctx.m_c, true, np)
+            (p, ctx.above_critical(p), true, np)
         }
         _ => (guess, false, false, fallback),
     }

@@ -25,13 +25,15 @@ pub mod volume;
 mod tests;
 
 use ferroflow_engine::prelude::*;
-use fluid::FluidParams;
-use pattern::{Mode, Pattern, PatternKind};
+use fluid::{Critical, FluidParams};
+use pattern::{AutoPattern, Mode, Pattern, PatternKind};
 pub use synth::{SpikeInputs, SpikeReport, SpikeSettings, synthesize};
 
 /// The `spikes` node.
 pub struct SpikesNode {
     kind: PatternKind,
+    /// `pattern: auto`: the hysteretic choice, updated after each frame.
+    auto: Option<AutoPattern>,
     cached: Option<Pattern>,
     /// The tracked tips of the run (`tracking: true`).
     tracker: tips::Tracker,
@@ -68,8 +70,10 @@ pub fn settings_from_yaml(yaml: &str) -> Result<SpikeSettings, String> {
 impl SpikesNode {
     /// The node for validated parameters `p`.
     pub fn from_params(p: &ParamSet) -> Result<SpikesNode, NodeError> {
+        let auto = (p.str("pattern") == "auto")
+            .then(|| AutoPattern::new(p.f64("square_above"), p.f64("square_hysteresis")));
         let kind = match p.str("pattern") {
-            "hexagonal" => PatternKind::Hexagonal,
+            "hexagonal" | "auto" => PatternKind::Hexagonal,
             "square" => PatternKind::Square,
             _ => PatternKind::General(modes_from(p)?),
         };
@@ -81,6 +85,7 @@ impl SpikesNode {
         }
         let mut node = SpikesNode {
             kind,
+            auto,
             cached: None,
             tracker: tips::Tracker::default(),
         };
@@ -106,7 +111,7 @@ impl SpikesNode {
             fluid.critical_wavenumber()
         };
         let pattern = match &self.cached {
-            Some(pt) if pt.k == k => pt.clone(),
+            Some(pt) if pt.k == k && pt.kind == self.kind => pt.clone(),
             _ => Pattern::new(self.kind.clone(), k),
         };
         self.cached = Some(pattern.clone());
@@ -129,6 +134,11 @@ impl SpikesNode {
         Ok(SpikeSettings {
             pattern,
             m_c,
+            critical: if p.has("m_c") {
+                Critical::Fixed(m_c)
+            } else {
+                Critical::Secant(fluid)
+            },
             alpha,
             max_lean: p.f64_at("max_lean", t) as f32,
             min_tip_spacing: if p.has("min_tip_spacing") {
@@ -216,15 +226,22 @@ impl Node for SpikesNode {
             let fluid = fluid_from(p, ctx.time);
             let nu = p.f64_at("viscosity", ctx.time) / fluid.density;
             let k = settings.pattern.k;
+            // The pattern rearranges through the same viscous flow that damps
+            // a surface wave of its wavenumber: both default to 1/(2νk²).
+            let viscous = tips::decay_time(nu, k);
             let dynamics = tips::Dynamics {
-                relax_time: p.f64_at("relax_time", ctx.time) as f32,
+                relax_time: if p.has("relax_time") {
+                    p.f64_at("relax_time", ctx.time)
+                } else {
+                    viscous
+                } as f32,
                 growth_time: p
                     .has("growth_time")
                     .then(|| p.f64_at("growth_time", ctx.time) as f32),
                 decay_time: if p.has("decay_time") {
                     p.f64_at("decay_time", ctx.time)
                 } else {
-                    tips::decay_time(nu, k)
+                    viscous
                 } as f32,
                 fusion: p.f64_at("fusion", ctx.time) as f32,
                 birth: p.f64_at("birth", ctx.time) as f32,
@@ -240,8 +257,17 @@ impl Node for SpikesNode {
         } else {
             synthesize(&inputs, &settings)
         };
+        if let Some(auto) = &mut self.auto {
+            // The next frame's pattern (hysteresis makes a frame's lag immaterial).
+            self.kind = auto.update(report.supercriticality);
+        }
         let mut metrics = Metrics::default();
         metrics.push("m_c", settings.m_c);
+        metrics.push("supercriticality", report.supercriticality);
+        metrics.push(
+            "square",
+            f64::from(matches!(settings.pattern.kind, PatternKind::Square)),
+        );
         metrics.push("k", settings.pattern.k);
         metrics.push("max_m", report.max_m);
         metrics.push("tips", report.tip_count() as f64);
@@ -331,8 +357,10 @@ fn mode_fields() -> Vec<ParamSpec> {
 pub fn param_specs() -> Vec<ParamSpec> {
     let f = FluidParams::OIL_BASED;
     vec![
-        ParamSpec::choice("pattern", &["hexagonal", "square", "general"], "hexagonal",
-            "height field: hexagonal (Eq. 13), square (cos kx + cos ky), or general (Eq. 12 with `modes`)").constant(),
+        ParamSpec::choice("pattern", &["hexagonal", "square", "general", "auto"], "hexagonal",
+            "height field: hexagonal (Eq. 13), square (cos kx + cos ky), general (Eq. 12 with `modes`), or auto (hexagonal, square above `square_above`)").constant(),
+        ParamSpec::float("square_above", "", 1.3, "pattern auto: largest M/M_c on the free surface above which hexagons turn square (provisional: the transition is well above onset and hysteretic, Gollwitzer, Rehberg & Richter 2006, arXiv nlin/0607059, whose measured thresholds were not readable here)").min(1.0).constant(),
+        ParamSpec::float("square_hysteresis", "", 0.1, "pattern auto: squares turn back to hexagons only below square_above minus this (provisional, as square_above)").min(0.0).constant(),
         ParamSpec::list("modes", ParamType::Struct { fields: mode_fields() },
             "terms of Eq. 12 for pattern: general; all must share n1² + n2²"),
         ParamSpec::float("k", "1/m", 614.5, "wavenumber of the height field; default: the fluid's k_c = √(Δρ g/σ)").positive().optional(),
@@ -341,7 +369,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("surface_tension", "N/m", f.surface_tension, "surface tension σ of the fluid against the medium above").positive(),
         ParamSpec::float("gravity", "m/s²", f.gravity, "gravitational acceleration g").positive(),
         ParamSpec::float("chi", "", f.susceptibility, "initial magnetic susceptibility χ: μ̂ = μ0(1 + χ) in Eq. 16, H_c = M_c/χ").positive(),
-        ParamSpec::float("m_c", "A/m", 6349.0, "override of the critical magnetization; default: Eq. 16 from the fluid parameters").positive().optional(),
+        ParamSpec::float("m_c", "A/m", 6349.0, "override of the critical magnetization; default: Eq. 16 from the fluid parameters at each surface point, with the secant susceptibility |M|/|H| of the particles there (χ for a linear fluid, lower where the Langevin law saturates); the metric m_c is the value at chi").positive().optional(),
         ParamSpec::float("alpha", "A", 94.0, "α of Eq. 15 (tip spacing l = α/|H(x0)|); default: pattern period × H_c, so spikes stand 2λ_c/√3 apart at onset").positive().optional(),
         ParamSpec::float("max_lean", "rad", 0.7, "spikes stand along the field line, but lean at most this far from the surface normal").min(0.0).max(1.5),
         ParamSpec::float("min_tip_spacing", "m", 3.4e-3, "floor on the tip spacing l of Eq. 15 (1/|H| would shrink it without bound near a magnet); default: λ = 2π/k over 3").positive().optional(),
@@ -360,7 +388,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::bool("preserve_volume", true, "lower the surrounding surface so the enclosed volume is unchanged"),
         ParamSpec::bool("tracking", false, "tips as persistent entities (beyond the paper, its §7 limitations 2 and 3): they flow with the fluid, relax toward the lattice of Eq. 15, are born where it opens, merge when they meet, and grow and decay at finite rates; false: each frame's lattice (the paper)").constant(),
         ParamSpec::float("viscosity", "Pa·s", 6.0e-3, "dynamic viscosity of the fluid (tracked tips: the growth rate's viscous term and the decay time 1/(2νk²))").positive(),
-        ParamSpec::float("relax_time", "s", 0.1, "tracked tips: time constant of the pull toward this frame's lattice site").positive(),
+        ParamSpec::float("relax_time", "s", 0.26, "tracked tips: time constant of the pull toward this frame's lattice site; default: the viscous time 1/(2νk²) of a surface wave at the pattern's k, as decay_time (shorter pulls tips ahead of the fluid: 0.1 s made them 1.36× as fast as the fluid in flow.yaml, 0.26 s 1.12×)").positive().optional(),
         ParamSpec::float("growth_time", "s", 0.014, "tracked tips: time constant of growth; default: the inverse of the linear growth rate at the tip's M (14 ms at 1.2 M_c for the default fluid, slower near onset)").positive().optional(),
         ParamSpec::float("decay_time", "s", 0.26, "tracked tips: time constant of decay; default: viscous damping 1/(2νk²) of a surface wave at the pattern's k").positive().optional(),
         ParamSpec::float("fusion", "", 0.5, "tracked tips closer than this fraction of the tip spacing l merge into one").positive().max(1.0),
@@ -381,7 +409,7 @@ pub fn register(r: &mut Registry) {
     .input(PortSpec::new("m", StreamType::VectorField, "magnetization M at the particles").unit("A/m"))
     .input(PortSpec::new("magnets", StreamType::Magnets, "the field sources (origins of the patterns, field lines)"))
     .output(PortSpec::new("mesh", StreamType::Mesh, "the surface with spikes").unit("m"))
-    .output(PortSpec::new("metrics", StreamType::Metrics, "m_c, k, tips, tip_spacing, vertices, volume_change (relative); with tracking: tracked_tips, births, deaths, merges, max_tip_height (m), mean_tip_velocity_{x,y,z} (m/s)"))
+    .output(PortSpec::new("metrics", StreamType::Metrics, "m_c, supercriticality (largest M/M_c on the free surface), square (1 while the pattern is square), k, tips, tip_spacing, vertices, volume_change (relative); with tracking: tracked_tips, births, deaths, merges, max_tip_height (m), mean_tip_velocity_{x,y,z} (m/s)"))
     .output(PortSpec::new("tips", StreamType::Points, "the tracked tips (tracking: true; else none): id, height (m), age (s), velocity_{x,y,z} (m/s), spacing (m)").unit("m"));
     info.params = param_specs();
     r.register_fn(info, |p, _ctx| Ok(Box::new(SpikesNode::from_params(p)?)));

@@ -37,6 +37,52 @@ pub enum PatternKind {
     General(Vec<Mode>),
 }
 
+/// `pattern: auto`: hexagons near onset, squares above a supercritical
+/// threshold of M/M_c, back to hexagons only below a lower one (the
+/// hexagon–square transition of the normal-field instability is hysteretic
+/// and goes through coexisting domains: Gollwitzer, Rehberg & Richter 2006,
+/// arXiv nlin/0607059; Gailitis 1977 predicted squares stable above a
+/// higher field than hexagons).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AutoPattern {
+    /// M/M_c above which hexagons turn square.
+    pub square_above: f64,
+    /// M/M_c below which squares turn back to hexagons (≤ `square_above`).
+    pub hexagonal_below: f64,
+    /// The current choice.
+    pub square: bool,
+}
+
+impl AutoPattern {
+    /// Hexagons to begin with.
+    pub fn new(square_above: f64, hysteresis: f64) -> AutoPattern {
+        AutoPattern {
+            square_above,
+            hexagonal_below: square_above - hysteresis.max(0.0),
+            square: false,
+        }
+    }
+
+    /// The pattern after a frame whose largest M/M_c was `ratio`.
+    pub fn update(&mut self, ratio: f64) -> PatternKind {
+        if self.square && ratio < self.hexagonal_below {
+            self.square = false;
+        } else if !self.square && ratio > self.square_above {
+            self.square = true;
+        }
+        self.kind()
+    }
+
+    /// The current pattern.
+    pub fn kind(&self) -> PatternKind {
+        if self.square {
+            PatternKind::Square
+        } else {
+            PatternKind::Hexagonal
+        }
+    }
+}
+
 /// A height field with its wavenumber k (1/m) and peak lattice.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pattern {
@@ -176,6 +222,16 @@ impl Pattern {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auto_pattern_switches_with_hysteresis() {
+        let mut a = AutoPattern::new(1.3, 0.1);
+        let kinds: Vec<bool> = [1.0, 1.29, 1.31, 1.25, 1.2, 1.19, 1.29, 1.5]
+            .iter()
+            .map(|&r| a.update(r) == PatternKind::Square)
+            .collect();
+        assert_eq!(kinds, [false, false, true, true, true, false, false, true]);
+    }
 
     fn extremes(p: &Pattern, n: usize) -> (f64, f64) {
         // Sample two lattice cells finely.

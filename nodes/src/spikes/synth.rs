@@ -5,6 +5,7 @@ use ferroflow_engine::stream::{Magnets, Mesh};
 use glam::{DVec2, Vec3};
 use rayon::prelude::*;
 
+use super::fluid::Critical;
 use super::grid::{PointGrid, TriangleGrid};
 use super::mapping::{self, Surface, TipLattice, TraceContext};
 use super::pattern::Pattern;
@@ -18,8 +19,10 @@ use super::volume;
 pub struct SpikeSettings {
     /// Height field and its wavenumber.
     pub pattern: Pattern,
-    /// Threshold of the mapping area M_c, A/m (Eq. 16 or an override).
+    /// Nominal M_c, A/m: Eq. 16 at the fluid's χ, or the override (metrics, α).
     pub m_c: f64,
+    /// M_c at a point (the threshold of the mapping area, the fade, the growth rate).
+    pub critical: Critical,
     /// α of Eq. 15: tip spacing l = α / |H(x0)|, A.
     pub alpha: f64,
     /// Largest angle between a spike and the surface normal, rad.
@@ -98,6 +101,9 @@ pub struct SpikeReport {
     pub vertices_spiked: usize,
     /// Births, deaths and merges of tracked tips (zero for lattice heights).
     pub events: Events,
+    /// Largest M/M_c (local M_c) over the free surface; below the critical
+    /// field an upper bound, max_m over the nominal M_c.
+    pub supercriticality: f64,
 }
 
 impl SpikeReport {
@@ -218,9 +224,14 @@ fn free_weight(s: &SpikeSettings, n: Vec3) -> f32 {
 }
 
 /// Weight of the spikes at a vertex: the fade above M_c times the free surface.
-fn spike_weight(s: &SpikeSettings, n: Vec3, m: f32) -> f32 {
-    let m_c = s.m_c as f32;
-    smoothstep(m_c, m_c * (1.0 + s.taper), m) * free_weight(s, n)
+fn spike_weight(s: &SpikeSettings, n: Vec3, f: &FieldSample) -> f32 {
+    fade(s, f) * free_weight(s, n)
+}
+
+/// The fade of the spikes above the local M_c (0 below, 1 above (1 + taper) M_c).
+fn fade(s: &SpikeSettings, f: &FieldSample) -> f32 {
+    let m_c = s.critical.at(f.h.length(), f.m) as f32;
+    smoothstep(m_c, m_c * (1.0 + s.taper), f.m)
 }
 
 /// The origins of the patterns and their traced lattices (Fig. 7, Eq. 15).
@@ -302,7 +313,7 @@ fn refine_where(
     weight: Vec<f32>,
     step: f32,
     report: &mut SpikeReport,
-    weigh: impl Fn(Vec3, f32) -> f32,
+    weigh: impl Fn(Vec3, &FieldSample) -> f32,
 ) -> Refined {
     let target = (step / s.vertices_per_spike).max(s.min_edge);
     let mut vertices = mesh.vertices.clone();
@@ -333,7 +344,7 @@ fn refine_where(
         m: 0.5 * (a.m + b.m),
     });
     let mut weight = weight;
-    weight.extend((n0..vertices.len()).map(|i| weigh(normals[i], samples[i].m)));
+    weight.extend((n0..vertices.len()).map(|i| weigh(normals[i], &samples[i])));
     Refined {
         vertices,
         triangles,
@@ -405,7 +416,6 @@ fn sites(
     magnets: &Magnets,
     lattices: &[TipLattice],
 ) -> Vec<Site> {
-    let m_c = s.m_c as f32;
     let mut all: Vec<(f32, Site)> = Vec::new();
     for lat in lattices {
         let mut keys: Vec<(i32, i32)> = lat.tips.keys().copied().collect();
@@ -416,7 +426,7 @@ fn sites(
             }
             let x = lat.tips[&k];
             let f = sampler.at(x);
-            let fade = smoothstep(m_c, m_c * (1.0 + s.taper), f.m);
+            let fade = fade(s, &f);
             let fl = &s.fluid;
             let strength = lat
                 .source
@@ -430,7 +440,7 @@ fn sites(
                     amplitude: (amplitude(s, &f, lat.step) * fade as f64) as f32,
                     growth_rate: tips::growth_rate(
                         f.m as f64,
-                        s.m_c,
+                        s.critical.at(f.h.length(), f.m),
                         fl.delta_rho(),
                         fl.density,
                         fl.gravity,
@@ -612,13 +622,21 @@ pub fn synthesize_with(
     if mesh.triangles.is_empty() {
         return (mesh.clone(), report);
     }
+    report.supercriticality = report.max_m / s.m_c;
     // Below the critical field nothing happens at all (tracked tips still decay).
     if report.max_m <= s.m_c && !tracked {
         return (mesh.clone(), report);
     }
     let pre = prepare(inp, s, report.volume_before);
+    report.supercriticality = (0..mesh.vertices.len())
+        .filter(|&i| free_weight(s, pre.normals[i]) > 0.0)
+        .map(|i| {
+            let f = &pre.samples[i];
+            f.m as f64 / s.critical.at(f.h.length(), f.m)
+        })
+        .fold(0.0, f64::max);
     let weight: Vec<f32> = (0..mesh.vertices.len())
-        .map(|i| spike_weight(s, pre.normals[i], pre.samples[i].m))
+        .map(|i| spike_weight(s, pre.normals[i], &pre.samples[i]))
         .collect();
     let any = weight.iter().any(|&w| w > 0.0);
     if !any && !tracked {
@@ -635,7 +653,7 @@ pub fn synthesize_with(
         sampler: &pre.sampler,
         magnets: inp.magnets,
         pattern: &s.pattern,
-        m_c: s.m_c as f32,
+        critical: s.critical,
         max_rings: s.max_rings,
         orientation: s.orientation,
         up: s.up,
@@ -655,8 +673,8 @@ pub fn synthesize_with(
                 .iter()
                 .map(|l| l.step)
                 .fold(f32::INFINITY, f32::min);
-            let r = refine_where(mesh, s, &pre, weight, step, &mut report, |n, m| {
-                spike_weight(s, n, m)
+            let r = refine_where(mesh, s, &pre, weight, step, &mut report, |n, f| {
+                spike_weight(s, n, f)
             });
             let d = lattice_displacement(inp, s, &ctx, &report.lattices, &r);
             (r.vertices, r.triangles, d, r.weight, r.normals)

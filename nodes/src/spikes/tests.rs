@@ -634,7 +634,7 @@ fn tracked_tips_settle_under_a_steady_field() {
     let s = settings("{tracking: true}");
     let inputs = inputs(&sc);
     let dynamics = tips::Dynamics {
-        relax_time: 0.1,
+        relax_time: 0.26,
         growth_time: None,
         decay_time: 0.26,
         fusion: 0.5,
@@ -672,12 +672,25 @@ fn tracked_tips_settle_under_a_steady_field() {
                 s.fluid.critical_wavenumber(),
                 s.kinematic_viscosity,
             ) as f32;
-            // One frame of first-order growth at most (C0 ≤ max_amplitude).
-            let cap = s.max_amplitude as f32 * (1.0 - (-rate / 30.0).exp());
-            assert!(
-                max_h - last_height <= cap + 1e-7,
-                "frame {k}: {last_height} → {max_h}"
-            );
+            // Each tip: one frame of first-order growth toward its C0 (Eq. 14
+            // with the caps) at most, h' − h ≤ (C0 − h)(1 − e^(−rate/30)).
+            let step = 1.0 - (-rate / 30.0).exp();
+            for a in tips {
+                if let Some(b) = last.iter().find(|b| b.id == a.id) {
+                    let c0 = (s.beta * h as f64)
+                        .min(s.max_amplitude)
+                        .min(s.amplitude_per_spacing * a.spacing as f64)
+                        as f32;
+                    let cap = (c0 - b.height) * step;
+                    assert!(
+                        a.height - b.height <= cap * 1.001 + 1e-9,
+                        "frame {k}: tip {} {} → {} (at most {cap} more)",
+                        a.id,
+                        b.height,
+                        a.height
+                    );
+                }
+            }
         }
         if k >= 5 {
             let e = report.events;

@@ -96,6 +96,62 @@ fn tracked_tips_are_recorded_as_a_point_cloud_with_ids_heights_and_ages() {
     }
 }
 
+/// Issue 21's flow check: in `graphs/flow.yaml` (run at 1.2 mm spacing,
+/// about 6,500 particles, to 1.8 s, small frames) the tracked tips move
+/// with the surface fluid under them: over the slide (1.0–1.8 s) their mean
+/// velocity along the slide is within 25 % of the fluid's (measured by the
+/// independent Python reader). A lattice re-seeded from the field each
+/// frame (tips snapping to it: relax_time 1 ms, no registration; replayed
+/// on the same recording) runs ahead of the fluid and fails the same check.
+#[test]
+fn tracked_tips_move_with_the_fluid_under_them_in_the_flow_graph() {
+    let dir = tempdir();
+    let rec = run_graph(
+        "graphs/flow.yaml",
+        &dir.path().join("run"),
+        &[
+            "--duration",
+            "1.8",
+            "--set",
+            "sph.spacing=0.0012",
+            "--set",
+            "frames.width=96",
+            "--set",
+            "frames.height=72",
+        ],
+    );
+    let ratio = |tips: &Path| {
+        let o = run_python("tip_flow.py", &[tips, Path::new("1.0"), Path::new("1.8"), &rec]);
+        assert!(o.status.success(), "{}", text(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert!(v["frames"].as_u64().unwrap() >= 20, "{v}");
+        assert!(v["fluid_velocity"][0].as_f64().unwrap() > 5e-3, "the fluid slides: {v}");
+        (v["ratio_x"].as_f64().unwrap(), v)
+    };
+    let (carried, v) = ratio(&rec);
+    assert!((carried - 1.0).abs() <= 0.25, "tips against the fluid: {v}");
+    let reseeded = dir.path().join("reseeded");
+    let o = run_ff(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--recompute",
+        "spikes",
+        "--only",
+        "--set",
+        "spikes.relax_time=0.001",
+        "--set",
+        "spikes.registration=0",
+        "--out",
+        reseeded.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (snapped, v) = ratio(&reseeded.join("run.mcap"));
+    assert!(
+        (snapped - 1.0).abs() > 0.25,
+        "a re-seeded lattice should not pass: {v}"
+    );
+}
+
 mod graph {
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;

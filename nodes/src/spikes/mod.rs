@@ -393,7 +393,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("decay_time", "s", 0.26, "tracked tips: time constant of decay; default: viscous damping 1/(2νk²) of a surface wave at the pattern's k").positive().optional(),
         ParamSpec::float("fusion", "", 0.5, "tracked tips closer than this fraction of the tip spacing l merge into one").positive().max(1.0),
         ParamSpec::float("registration", "", 1.0, "tracked tips: fraction of the tips' mean offset from this frame's lattice by which the lattice moves to meet them; 1: the fluid carries the pattern (the field sets its spacing and extent), 0: the pattern is held to the field line through each source").min(0.0).max(1.0),
-        ParamSpec::float("birth", "", 0.5, "a lattice site farther than this fraction of l from every tracked tip gives birth to a tip of height 0").positive().max(1.0),
+        ParamSpec::float("birth", "", 0.7, "a lattice site farther than this fraction of l from every tracked tip gives birth to a tip of height 0 (above `fusion`, so a newborn tip is not at once merged: 0.5 with fusion 0.5 made fusion.yaml 500 births and 296 merges, 0.7 246 and 79)").positive().max(1.0),
     ]
 }
 

@@ -417,7 +417,7 @@ fn sites(
     lattices: &[TipLattice],
 ) -> Vec<Site> {
     let mut all: Vec<(f32, Site)> = Vec::new();
-    for lat in lattices {
+    for (g, lat) in lattices.iter().enumerate() {
         let mut keys: Vec<(i32, i32)> = lat.tips.keys().copied().collect();
         keys.sort_unstable();
         for k in keys {
@@ -447,6 +447,7 @@ fn sites(
                         fl.critical_wavenumber(),
                         s.kinematic_viscosity,
                     ) as f32,
+                    lattice: g as u32,
                 },
             ));
         }

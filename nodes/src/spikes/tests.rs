@@ -638,7 +638,7 @@ fn tracked_tips_settle_under_a_steady_field() {
         growth_time: None,
         decay_time: 0.26,
         fusion: 0.5,
-        birth: 0.5,
+        birth: 0.7,
         registration: 1.0,
     };
     let mut tracker = tips::Tracker::default();

@@ -50,6 +50,9 @@ pub struct Site {
     pub amplitude: f32,
     /// Linear growth rate of the instability there, 1/s ([`growth_rate`]).
     pub growth_rate: f32,
+    /// The lattice it belongs to (one per source): registration moves each
+    /// lattice by its own tips' offset.
+    pub lattice: u32,
 }
 
 /// Rates and distances of the tips' dynamics.
@@ -126,11 +129,12 @@ impl Tracker {
             tip.position = onto(moved).unwrap_or(moved);
             tip.age += dt;
         }
-        let offset = self.mean_offset(sites) * d.registration.clamp(0.0, 1.0);
+        let offsets = self.mean_offsets(sites);
+        let r = d.registration.clamp(0.0, 1.0);
         let moved: Vec<Site> = sites
             .iter()
             .map(|s| Site {
-                position: s.position + offset,
+                position: s.position + offsets[s.lattice as usize] * r,
                 ..*s
             })
             .collect();
@@ -212,17 +216,26 @@ impl Tracker {
         (pairs, site_of)
     }
 
-    /// Mean of tip − site over the one-to-one pairs (zero without any), m.
-    fn mean_offset(&self, sites: &[Site]) -> Vec3 {
+    /// Per lattice, the mean of tip − site over the one-to-one pairs (zero
+    /// without any), m; indexed by `Site::lattice`.
+    fn mean_offsets(&self, sites: &[Site]) -> Vec<Vec3> {
+        let groups = sites
+            .iter()
+            .map(|s| s.lattice as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut sum = vec![(Vec3::ZERO, 0u32); groups];
         let (_, site_of) = self.pair_with(sites);
-        let (mut sum, mut n) = (Vec3::ZERO, 0u32);
         for (tip, j) in self.tips.iter().zip(site_of) {
             if let Some(j) = j {
-                sum += tip.position - sites[j].position;
-                n += 1;
+                let g = &mut sum[sites[j].lattice as usize];
+                g.0 += tip.position - sites[j].position;
+                g.1 += 1;
             }
         }
-        if n > 0 { sum / n as f32 } else { Vec3::ZERO }
+        sum.into_iter()
+            .map(|(s, n)| if n > 0 { s / n as f32 } else { Vec3::ZERO })
+            .collect()
     }
 
     /// Merges tips closer than `fusion` × spacing, closest pairs first: the
@@ -425,6 +438,7 @@ mod tests {
                     spacing: l,
                     amplitude: a,
                     growth_rate: 20.0,
+                    lattice: 0,
                 });
             }
         }
@@ -537,12 +551,53 @@ mod tests {
     }
 
     #[test]
+    fn each_lattice_is_registered_to_its_own_tips() {
+        // Two fixed lattices (two sources) 0.1 m apart, the fluid over each
+        // moving the other way: one common offset would cancel and hold both
+        // patterns; each lattice registered to its own tips lets both be carried.
+        let u = Vec3::new(0.02, 0.0, 0.0);
+        let mut sites = lattice(Vec3::new(-0.05, 0.0, 0.0), 2, 0.01, 0.001);
+        for s in lattice(Vec3::new(0.05, 0.0, 0.0), 2, 0.01, 0.001) {
+            sites.push(Site { lattice: 1, ..s });
+        }
+        let flow = |x: Vec3| if x.x < 0.0 { u } else { -u };
+        let mut tr = Tracker::default();
+        for k in 0..30 {
+            tr.update(
+                k as f64 / 30.0,
+                &sites,
+                flow,
+                Some,
+                &Dynamics {
+                    registration: 1.0,
+                    ..D
+                },
+            );
+        }
+        for side in [-1.0f32, 1.0] {
+            let on: Vec<&Tip> = tr
+                .tips
+                .iter()
+                .filter(|t| t.position.x * side > 0.0)
+                .collect();
+            assert!(!on.is_empty());
+            let mean = on.iter().map(|t| t.velocity).sum::<Vec3>() / on.len() as f32;
+            let want = -side * u;
+            assert!(
+                (mean - want).length() < 0.05 * u.length(),
+                "side {side}: {mean}"
+            );
+        }
+    }
+
+    #[test]
     fn two_tips_driven_together_become_one_carrying_both_heights() {
         let site = |x: f32| Site {
             position: Vec3::new(x, 0.0, 0.0),
             spacing: 0.01,
             amplitude: 0.001,
             growth_rate: 20.0,
+            lattice: 0,
         };
         let mut tr = Tracker::default();
         tr.update(0.0, &[site(-0.006), site(0.006)], |_| Vec3::ZERO, Some, &D);

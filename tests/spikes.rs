@@ -121,11 +121,17 @@ fn tracked_tips_move_with_the_fluid_under_them_in_the_flow_graph() {
         ],
     );
     let ratio = |tips: &Path| {
-        let o = run_python("tip_flow.py", &[tips, Path::new("1.0"), Path::new("1.8"), &rec]);
+        let o = run_python(
+            "tip_flow.py",
+            &[tips, Path::new("1.0"), Path::new("1.8"), &rec],
+        );
         assert!(o.status.success(), "{}", text(&o));
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert!(v["frames"].as_u64().unwrap() >= 20, "{v}");
-        assert!(v["fluid_velocity"][0].as_f64().unwrap() > 5e-3, "the fluid slides: {v}");
+        assert!(
+            v["fluid_velocity"][0].as_f64().unwrap() > 5e-3,
+            "the fluid slides: {v}"
+        );
         (v["ratio_x"].as_f64().unwrap(), v)
     };
     let (carried, v) = ratio(&rec);

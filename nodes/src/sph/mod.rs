@@ -16,6 +16,7 @@
 //! keeps Akinci's relative weight; water's ν does not damp the settling of an
 //! initial lattice at coarse spacing, so rest scenes use a little `xsph`.
 
+pub mod adhesion;
 pub mod boundary;
 pub mod forces;
 pub mod kernel;
@@ -96,6 +97,7 @@ pub fn info() -> NodeTypeInfo {
     .param(ParamSpec::float("density", "kg/m³", 998.2, "rest density (default: the preset's)").positive().constant().optional())
     .param(ParamSpec::float("viscosity", "m²/s", 1.004e-6, "kinematic viscosity ν (default: the preset's)").min(0.0).optional())
     .param(ParamSpec::float("surface_tension", "N/m", 0.0728, "surface tension σ, 0 disables (default: the preset's)").min(0.0).optional())
+    .param(ParamSpec::float("contact_angle", "rad", 0.0, "contact angle θ of the fluid on the walls: adhesion to the boundary particles (Akinci et al. 2013) with work of adhesion σ(1 + cos θ); 0 wets fully, π not at all; absent: no adhesion (the fluid draws back from walls)").min(0.0).max(std::f64::consts::PI).optional())
     .param(ParamSpec::float("xsph", "", 0.0, "XSPH velocity smoothing ε (Monaghan 1989): numerical damping of particle noise, 0 disables").min(0.0).max(1.0))
     .param(ParamSpec::float("spacing", "m", 0.02, "particle spacing (rest diameter)").positive().constant())
     .param(ParamSpec::float("support_radius", "m", 0.04, "kernel support radius h (default: 2 × spacing)").positive().constant().optional())
@@ -353,6 +355,7 @@ impl Node for SphNode {
                 .map(|_| p.f64_at("surface_tension", t))
                 .unwrap_or(self.preset.surface_tension),
             xsph: p.f64_at("xsph", t),
+            contact_angle: p.get("contact_angle").map(|_| p.f64_at("contact_angle", t)),
         };
         let mut settings_changed = self.settings;
         settings_changed.divergence_solve = p.bool("divergence_solve");

@@ -5,6 +5,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
+use super::adhesion::{add_adhesion, adhesion_coefficient};
 use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces};
 use super::kernel::{Cohesion, CubicSpline};
@@ -60,6 +61,9 @@ pub struct StepInputs {
     pub surface_tension: f64,
     /// XSPH velocity smoothing ε.
     pub xsph: f64,
+    /// Contact angle θ of the fluid on the walls, rad; `None`: no adhesion
+    /// (the walls do not hold the fluid), see [`super::adhesion`].
+    pub contact_angle: Option<f64>,
 }
 
 /// What one engine step did.
@@ -414,6 +418,24 @@ impl Solver {
             let id = &self.id;
             self.ext
                 .par_extend((0..n).into_par_iter().map(|i| external[id[i] as usize]));
+        }
+        // Wetting (Akinci et al. 2013 adhesion), with the surface tension's σ.
+        if let Some(theta) = inputs
+            .contact_angle
+            .filter(|_| inputs.surface_tension > 0.0)
+        {
+            let h = self.kernel.h();
+            let beta = adhesion_coefficient(inputs.surface_tension, theta, st.rest_density, h);
+            self.ext.resize(n, Vec3::ZERO);
+            add_adhesion(
+                &self.grid,
+                &self.boundary,
+                &self.x,
+                h,
+                beta as f32,
+                st.rest_density as f32,
+                &mut self.ext,
+            );
         }
         let fs = ForceSettings {
             viscosity: inputs.viscosity as f32,

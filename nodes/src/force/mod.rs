@@ -19,7 +19,9 @@
 //! constant part and the correction the linear part, so surface particles feel
 //! the force of the smooth field only. What a body force cannot represent is
 //! the magnetic normal traction μ0 M_n²/2 at the interface (the drive of the
-//! Rosensweig instability): that is left to the procedural spikes.
+//! Rosensweig instability): the `sph` node adds it at the free surface when
+//! given the magnetization (`sph::traction`), else it is left to the
+//! procedural spikes.
 
 use ferroflow_engine::prelude::*;
 use glam::{DVec3, Vec3};

@@ -26,6 +26,7 @@ pub mod simd;
 pub mod solver;
 #[cfg(test)]
 mod tests;
+pub mod traction;
 
 use ferroflow_engine::prelude::*;
 use ferroflow_engine::spec::{Seg, YamlPath};
@@ -89,6 +90,10 @@ pub fn info() -> NodeTypeInfo {
     .input(
         PortSpec::optional("force", StreamType::VectorField, "external force density per particle (usually magnetic_force/force@prev), index-aligned with last step's output; applied as f/ρ0")
             .unit("N/m³"),
+    )
+    .input(
+        PortSpec::optional("magnetization", StreamType::VectorField, "magnetization M per particle (usually magnetization/m@prev), index-aligned with last step's output: adds the magnetic normal traction μ0 M_n²/2 at the free surface (less the largest one there, a uniform atmosphere), which the Kelvin body force misses")
+            .unit("A/m"),
     )
     .output(PortSpec::new("particles", StreamType::Particles, "fluid particles: positions, velocities, densities, pressures (stable order)"))
     .output(PortSpec::new("metrics", StreamType::Metrics, "kinetic energy, density errors, substeps, iterations, max velocity, particles outside (no wall times: those go to summary.json)"))
@@ -378,6 +383,19 @@ impl Node for SphNode {
             }
             let inv = (1.0 / solver.settings.rest_density) as f32;
             accel.extend(f.values.iter().map(|f| *f * inv));
+        }
+        match ctx.vector_field("magnetization") {
+            Some(m) if m.values.len() != n => {
+                return Err(NodeError::Input {
+                    port: "magnetization".into(),
+                    message: format!(
+                        "{} magnetization values for {n} particles (it must come from this node's previous output)",
+                        m.values.len()
+                    ),
+                });
+            }
+            Some(m) => solver.set_magnetization(&m.values),
+            None => solver.set_magnetization(&[]),
         }
         solver.settings.divergence_solve = settings_changed.divergence_solve;
         solver.settings.min_iterations = settings_changed

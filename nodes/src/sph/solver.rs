@@ -16,6 +16,7 @@ use super::neighbors::{
 use super::pressure::{
     Dfsph, SolveSettings, WARM_START, apply_pressure, divergence_rates, wcsph_stiffness,
 };
+use super::traction::{self, add_traction, flat_norm};
 
 /// Pressure scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -169,6 +170,11 @@ pub struct Solver {
     tmpu: Vec<u32>,
     dfsph: Dfsph,
     last_vmax: f64,
+    /// Magnetization per particle (external order) for the magnetic
+    /// normal traction ([`traction`]), or empty (no traction).
+    magnetization: Vec<Vec3>,
+    /// The traction's flat-surface normalization C ([`flat_norm`]).
+    traction_norm: f64,
 }
 
 impl Solver {
@@ -232,6 +238,8 @@ impl Solver {
             tmpu: vec![],
             dfsph: Dfsph::default(),
             last_vmax: 0.0,
+            magnetization: vec![],
+            traction_norm: flat_norm(&kernel, s, volume),
         })
     }
 
@@ -248,6 +256,13 @@ impl Solver {
     /// Number of wall particles.
     pub fn boundary_len(&self) -> usize {
         self.boundary.x.len()
+    }
+
+    /// Sets the magnetization (A/m, external order, one per particle) that
+    /// the next steps apply the magnetic normal traction of; empty: none.
+    pub fn set_magnetization(&mut self, m: &[Vec3]) {
+        self.magnetization.clear();
+        self.magnetization.extend_from_slice(m);
     }
 
     /// Mass of one particle, kg.
@@ -436,6 +451,28 @@ impl Solver {
                 st.rest_density as f32,
                 &mut self.ext,
             );
+        }
+        // The magnetic normal traction at the free surface.
+        if self.magnetization.len() == n {
+            self.ext.resize(n, Vec3::ZERO);
+            let (id, m) = (&self.id, &self.magnetization);
+            let fluid = traction::Fluid {
+                grid: &self.grid,
+                cells: &self.cells,
+                x: &self.x,
+                volume: self.volume as f32,
+                m: &|i| m[id[i] as usize],
+            };
+            let p_ref = add_traction(
+                &fluid,
+                &self.boundary,
+                &self.kernel,
+                st.rest_density,
+                self.traction_norm,
+                st.spacing,
+                &mut self.ext,
+            );
+            tracing::trace!(p_ref, "magnetic normal traction");
         }
         let fs = ForceSettings {
             viscosity: inputs.viscosity as f32,

@@ -8,6 +8,7 @@ pub mod isa;
 pub mod lattice;
 pub mod magnetization;
 pub mod magnets;
+pub mod probe;
 pub mod render;
 pub mod sph;
 pub mod spikes;
@@ -33,4 +34,5 @@ pub fn register_all(r: &mut Registry) {
     spikes::register(r);
     surface::register(r);
     export::register(r);
+    probe::register(r);
 }

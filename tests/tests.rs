@@ -13,6 +13,7 @@ mod plugins;
 mod record;
 mod render;
 mod replay;
+mod rosensweig;
 mod scheduler;
 mod sph;
 mod spikes;

@@ -17,6 +17,7 @@ use serde::Serialize;
 
 mod magnetization;
 mod pipeline;
+mod rosensweig;
 mod sph;
 mod surface;
 
@@ -112,6 +113,11 @@ fn cases() -> Vec<Case> {
         Case {
             name: "pipeline/growth",
             run: pipeline::growth,
+            opt_in: true,
+        },
+        Case {
+            name: "rosensweig",
+            run: rosensweig::run,
             opt_in: true,
         },
         Case {

@@ -26,7 +26,8 @@ fn build_err(yaml: &str) -> String {
 /// Runs `steps` engine steps of a node, returning the last particles and every metrics.
 fn run(node: &mut SphNode, p: &ParamSet, steps: u64, dt: f64) -> (Particles, Vec<Metrics>) {
     let info = info();
-    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![], vec![]];
+    // Inputs: particles, force, magnetization.
+    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![], vec![], vec![]];
     let mut metrics = vec![];
     let mut last = None;
     for step in 0..steps {
@@ -255,7 +256,8 @@ fn invalid_parameters_are_refused_before_the_first_step() {
     let p = params("fluid: {shape: input}");
     let mut node = SphNode::build(&p).unwrap();
     let info = info();
-    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![Arc::new(Particles::default().into())], vec![]];
+    let inputs: Vec<Vec<Arc<Stream>>> =
+        vec![vec![Arc::new(Particles::default().into())], vec![], vec![]];
     let mut outputs = vec![];
     let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, 0, 0.001);
     let e = node.process(&mut ctx).unwrap_err().to_string();
@@ -298,6 +300,7 @@ fn force_input_reaches_the_particle_it_was_computed_for() {
         let inputs: Vec<Vec<Arc<Stream>>> = vec![
             vec![Arc::new(initial.clone().into())],
             vec![Arc::new(force.clone().into())],
+            vec![],
         ];
         let mut outputs = vec![];
         let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, step, dt);
@@ -319,7 +322,7 @@ fn force_input_reaches_the_particle_it_was_computed_for() {
         positions: vec![],
         values: vec![Vec3::ZERO; 3],
     };
-    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![], vec![Arc::new(bad.into())]];
+    let inputs: Vec<Vec<Arc<Stream>>> = vec![vec![], vec![Arc::new(bad.into())], vec![]];
     let mut outputs = vec![];
     let mut ctx = ProcessContext::manual(&info, &p, &inputs, &mut outputs, 2, dt);
     let e = node.process(&mut ctx).unwrap_err().to_string();

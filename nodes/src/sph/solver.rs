@@ -5,6 +5,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
+use super::adhesion::{add_adhesion, adhesion_coefficient};
 use super::boundary::Container;
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces};
 use super::kernel::{Cohesion, CubicSpline};
@@ -15,6 +16,7 @@ use super::neighbors::{
 use super::pressure::{
     Dfsph, SolveSettings, WARM_START, apply_pressure, divergence_rates, wcsph_stiffness,
 };
+use super::traction::{self, add_traction, flat_norm};
 
 /// Pressure scheme.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -60,6 +62,9 @@ pub struct StepInputs {
     pub surface_tension: f64,
     /// XSPH velocity smoothing ε.
     pub xsph: f64,
+    /// Contact angle θ of the fluid on the walls, rad; `None`: no adhesion
+    /// (the walls do not hold the fluid), see [`super::adhesion`].
+    pub contact_angle: Option<f64>,
 }
 
 /// What one engine step did.
@@ -165,6 +170,11 @@ pub struct Solver {
     tmpu: Vec<u32>,
     dfsph: Dfsph,
     last_vmax: f64,
+    /// Magnetization per particle (external order) for the magnetic
+    /// normal traction ([`traction`]), or empty (no traction).
+    magnetization: Vec<Vec3>,
+    /// The traction's flat-surface normalization C ([`flat_norm`]).
+    traction_norm: f64,
 }
 
 impl Solver {
@@ -228,6 +238,8 @@ impl Solver {
             tmpu: vec![],
             dfsph: Dfsph::default(),
             last_vmax: 0.0,
+            magnetization: vec![],
+            traction_norm: flat_norm(&kernel, s, volume),
         })
     }
 
@@ -244,6 +256,13 @@ impl Solver {
     /// Number of wall particles.
     pub fn boundary_len(&self) -> usize {
         self.boundary.x.len()
+    }
+
+    /// Sets the magnetization (A/m, external order, one per particle) that
+    /// the next steps apply the magnetic normal traction of; empty: none.
+    pub fn set_magnetization(&mut self, m: &[Vec3]) {
+        self.magnetization.clear();
+        self.magnetization.extend_from_slice(m);
     }
 
     /// Mass of one particle, kg.
@@ -414,6 +433,46 @@ impl Solver {
             let id = &self.id;
             self.ext
                 .par_extend((0..n).into_par_iter().map(|i| external[id[i] as usize]));
+        }
+        // Wetting (Akinci et al. 2013 adhesion), with the surface tension's σ.
+        if let Some(theta) = inputs
+            .contact_angle
+            .filter(|_| inputs.surface_tension > 0.0)
+        {
+            let h = self.kernel.h();
+            let beta = adhesion_coefficient(inputs.surface_tension, theta, st.rest_density, h);
+            self.ext.resize(n, Vec3::ZERO);
+            add_adhesion(
+                &self.grid,
+                &self.boundary,
+                &self.x,
+                h,
+                beta as f32,
+                st.rest_density as f32,
+                &mut self.ext,
+            );
+        }
+        // The magnetic normal traction at the free surface.
+        if self.magnetization.len() == n {
+            self.ext.resize(n, Vec3::ZERO);
+            let (id, m) = (&self.id, &self.magnetization);
+            let fluid = traction::Fluid {
+                grid: &self.grid,
+                cells: &self.cells,
+                x: &self.x,
+                volume: self.volume as f32,
+                m: &|i| m[id[i] as usize],
+            };
+            let p_ref = add_traction(
+                &fluid,
+                &self.boundary,
+                &self.kernel,
+                st.rest_density,
+                self.traction_norm,
+                st.spacing,
+                &mut self.ext,
+            );
+            tracing::trace!(p_ref, "magnetic normal traction");
         }
         let fs = ForceSettings {
             viscosity: inputs.viscosity as f32,

@@ -53,7 +53,7 @@ nodes:
 
   - id: pattern
     type: surface_pattern
-    every: 20                   # steps: 50 measurements per simulated second
+    every: 1/30s                # with the recording of its inputs, so `replay --recompute pattern` sees what the run saw
     params:
       radius: 0.02              # m: the central disk, one lambda_c inside the wall
       susceptibility: 1.5       # as magnetization's chi

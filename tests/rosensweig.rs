@@ -1,7 +1,7 @@
 //! The shipped graphs/rosensweig.yaml (issue 22), shrunk with `--set` so it
 //! runs in seconds: a dish 30 mm across (about 2,100 particles at the
 //! graph's 1 mm), the uniform field ramped to 0.8 of its critical value. The `surface_pattern` node measures the
-//! layer every 20 steps; below onset the layer must stay flat. (The full
+//! layer every 1/30 s; below onset the layer must stay flat. (The full
 //! case, through the critical field: `ferroflow bench --case rosensweig`.)
 
 use std::sync::Arc;
@@ -65,7 +65,7 @@ fn layer_stays_flat_below_the_critical_field_and_its_pattern_is_measured() {
     engine
         .run(steps, &mut [&mut rows], &AtomicBool::new(false))
         .expect("run");
-    assert_eq!(rows.0.len(), 25, "one measurement every 20 steps");
+    assert_eq!(rows.0.len(), 15, "one measurement every 1/30 s");
     let names = [
         "applied_field",
         "applied_over_critical",

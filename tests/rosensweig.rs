@@ -117,3 +117,29 @@ fn layer_stays_flat_below_the_critical_field_and_its_pattern_is_measured() {
     }
     assert!(last_ratio > 0.7, "the ramp reached {last_ratio} H0c");
 }
+
+/// A measured disk larger than the fluid is an error naming the parameter
+/// (it used to be measured anyway: 79 s for one step at radius 0.5 m).
+#[test]
+fn a_disk_past_the_fluid_is_refused() {
+    let o = run_ff(&[
+        "run",
+        "graphs/rosensweig.yaml",
+        "--steps",
+        "1",
+        "--no-record",
+        "--quiet",
+        "--out",
+        tempdir().path().to_str().unwrap(),
+        "--set",
+        "pattern.radius=0.5",
+    ]);
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(
+        t.contains("node `pattern`")
+            && t.contains("parameter `radius`")
+            && t.contains("reaches past the fluid"),
+        "{t}"
+    );
+}

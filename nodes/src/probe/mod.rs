@@ -169,6 +169,23 @@ impl Node for SurfacePattern {
         let c = p.vec3_at("center", t);
         let centre = [c.x, c.y];
         let radius = p.f64_at("radius", t);
+        if n > 0 {
+            let (lo, hi) = particles
+                .positions
+                .iter()
+                .fold((Vec3::MAX, Vec3::MIN), |(a, b), x| (a.min(*x), b.max(*x)));
+            let inside =
+                |c: f64, lo: f32, hi: f32| c - radius >= lo as f64 && c + radius <= hi as f64;
+            if !(inside(centre[0], lo.x, hi.x) && inside(centre[1], lo.y, hi.y)) {
+                return Err(NodeError::param(
+                    "radius",
+                    format!(
+                        "parameter `radius`: the measured disk (centre [{}, {}] m, radius {radius} m) reaches past the fluid, whose particles span x {}..{} m and y {}..{} m: keep it inside, a critical wavelength from the walls",
+                        centre[0], centre[1], lo.x, hi.x, lo.y, hi.y
+                    ),
+                ));
+            }
+        }
         let spacing = particles.spacing as f64;
         let cell = p.f64_at("cell", t) * spacing;
         let chi = p.f64_at("susceptibility", t);

@@ -4,8 +4,9 @@
 //!
 //! Records per size N: `magnetization/tree` (the fast sum: `median_ms` per
 //! field evaluation of all N particles with the tree built; `rel_error` the
-//! RMS relative error against the direct sum at 4,096 sampled particles;
-//! `build_ms` for the tree and interaction lists, once per step; `solve_ms`
+//! RMS relative error against the direct sum at 4,096 sampled particles (all
+//! of them with `FF_SAMPLE_ALL`) and `max_error` the largest error of one
+//! particle's field against the RMS field (what an RMS hides); `build_ms` for the tree and interaction lists, once per step; `solve_ms`
 //! and `iterations` of a whole solve from a cold start to relative residual
 //! 1e-4; the load-independent cost per target: `direct_sources_per_block`
 //! summed directly, `multipoles_per_block` (M2P), and `m2l_per_group`
@@ -19,7 +20,9 @@
 use anyhow::Result;
 use ferroflow_nodes::lattice::Shape;
 use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
-use ferroflow_nodes::magnetization::tree::{direct_field_at, rms_relative_error};
+use ferroflow_nodes::magnetization::tree::{
+    direct_field_at, max_relative_error, rms_relative_error,
+};
 use ferroflow_nodes::magnetization::{DipoleSum, Method};
 use ferroflow_nodes::magnets::field_of_dipoles;
 use glam::{DVec3, Vec3};
@@ -165,15 +168,21 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         let reps = if opts.quick { 10 } else { 30 };
         let (fast_ms, fast_cpu) = timed(reps, || sum.field(&moments, &mut field));
         // Error against the direct sum at a deterministic sample of particles.
-        let stride = (n / 4096).max(1);
+        let stride = if std::env::var_os("FF_SAMPLE_ALL").is_some() {
+            1
+        } else {
+            (n / 4096).max(1)
+        };
         let sample: Vec<usize> = (0..n).step_by(stride).collect();
         let reference = direct_field_at(&pos, &moments, h, &sample);
         let approx: Vec<Vec3> = sample.iter().map(|&i| field[i]).collect();
         let err = rms_relative_error(&approx, &reference);
+        let max_err = max_relative_error(&approx, &reference);
         let counts = sum.interaction_counts();
         out.push(
             BenchRecord::new("magnetization/tree", n, fast_ms)
                 .with("rel_error", err)
+                .with("max_error", max_err)
                 .with("moved_by", moved_by as f64)
                 .with("cpu_ms", fast_cpu)
                 .with("threads", rayon::current_num_threads() as u64)

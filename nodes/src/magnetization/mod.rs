@@ -45,27 +45,46 @@ struct MagnetizationNode {
 }
 
 /// Keeps the sum in `slot`, moved to `positions`, while it was built for
-/// these particles with this smoothing and method and none has moved
+/// these particles with this smoothing, method and M2L cap and none has moved
 /// `rebuild_at` (m) since; else builds it anew. Returns whether it built.
 fn keep_or_build(
     slot: &mut Option<DipoleSum>,
     positions: &[Vec3],
     h: f32,
     method: Method,
+    m2l_cap: f32,
     rebuild_at: f32,
 ) -> bool {
     let moved = match slot {
-        Some(s) if s.len() == positions.len() && s.smoothing() == h && s.method() == method => {
+        Some(s)
+            if s.len() == positions.len()
+                && s.smoothing() == h
+                && s.method() == method
+                && s.m2l_cap() == m2l_cap =>
+        {
             s.move_to(positions)
         }
         _ => f32::INFINITY,
     };
     let rebuild = !(moved <= rebuild_at);
     if rebuild {
-        *slot = Some(DipoleSum::new(positions, h, method));
+        *slot = Some(DipoleSum::with_m2l_cap(positions, h, method, m2l_cap));
     }
     rebuild
 }
+
+/// The cap on the M2L opening angle of the solve's cheaper tree (the
+/// accurate one keeps [`tree::THETA_L_MAX`], 0.6). The CG products only need
+/// the correction's field to a few per cent, so the cell–cell expansions may
+/// take more of the work from the per-block multipoles: at `inner_theta` 0.5
+/// on the settled layer of the coupled bench (40,960 particles), θ_L 0.8
+/// instead of 0.6 takes M2P per target 289 → 116 and M2L per group 80 → 48,
+/// CPU per product 49–51 → 31–41 ms, error 1.7e-2 → 1.9e-2; the coupled
+/// bench (150 steps) h_error 4.7e-4 → 4.9e-4, force_error 9.2e-4 → 8.9e-4,
+/// the same 3 evaluations a step, the run's CPU −7 % (2026-12-20). On the
+/// lattice layer the error at θ_L 0.8 is 2.5e-2 (the solve converges all the
+/// same: each step's residual comes from the accurate tree).
+const INNER_M2L_CAP: f32 = 0.8;
 
 /// `2 a − b` in place of `a` (linear extrapolation from b to a, one step on).
 fn extrapolate(a: &mut [Vec3], b: &[Vec3]) {
@@ -164,7 +183,14 @@ impl Node for MagnetizationNode {
         let rebuild_at = (p.f64("rebuild_distance") * volume.cbrt()) as f32;
         let method = method_from(p);
         let positions = &particles.positions;
-        let rebuilt = keep_or_build(&mut self.sum, positions, h, method, rebuild_at);
+        let rebuilt = keep_or_build(
+            &mut self.sum,
+            positions,
+            h,
+            method,
+            tree::THETA_L_MAX,
+            rebuild_at,
+        );
         // The CG products of the solve take a cheaper tree (defect correction).
         let inner_method = match method {
             Method::Tree { theta, leaf_size } if p.f64("inner_theta") as f32 > theta => {
@@ -176,7 +202,9 @@ impl Node for MagnetizationNode {
             _ => None,
         };
         match inner_method {
-            Some(m) => _ = keep_or_build(&mut self.inner, positions, h, m, rebuild_at),
+            Some(m) => {
+                _ = keep_or_build(&mut self.inner, positions, h, m, INNER_M2L_CAP, rebuild_at)
+            }
             None => self.inner = None,
         }
         let sum = self.sum.as_mut().expect("built above");
@@ -263,7 +291,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: octree with cell–cell (FMM) far field and Barnes–Hut near field (O(N)), or direct (N², the reference)").constant(),
         ParamSpec::float("theta", "", 0.22, "opening angle of the tree, the accuracy parameter: a cell of radius b is used as a multipole at distance d from a block when b < θ d, and expanded about a target cell when the two radii add to less than min(2.05 θ, 0.6) d; relative RMS error of the dipole sum ≈ 0.1·θ³ (below 0.15·θ³; at 0.22: 3.5e-4 on a lattice layer, 1.6e-3 on a settled heap, where H, the sum plus the sources' field, is within 5e-4)").positive().max(1.0).constant(),
         ParamSpec::int("leaf_size", "", 24, "most particles in an octree leaf (24: cheapest on a settled layer; leaves are summed directly or as one multipole)").min(1.0).max(4096.0),
-        ParamSpec::float("inner_theta", "", 0.5, "opening angle of the cheaper tree that the solve's CG products use, only the residual at each Newton step using the accurate one (defect correction: the correction is off by that tree's error, ~2e-2 at 0.5, times its own small size); at or below `theta`, every product uses the accurate tree").min(0.0).max(1.0).constant(),
+        ParamSpec::float("inner_theta", "", 0.5, "opening angle of the cheaper tree that the solve's CG products use, only the residual at each Newton step using the accurate one (defect correction: the correction is off by that tree's error, ~2e-2 at 0.5, times its own small size; its cell–cell expansions are accepted up to θ_L = min(2.05 θ, 0.8)); at or below `theta`, every product uses the accurate tree").min(0.0).max(1.0).constant(),
         ParamSpec::float("rebuild_distance", "", 0.75, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),
         ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is 3–6e-4 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),

@@ -69,3 +69,16 @@ pub fn rms_relative_error(a: &[Vec3], b: &[Vec3]) -> f64 {
     let den: f64 = b.iter().map(|y| y.as_dvec3().length_squared()).sum();
     (num / den.max(f64::MIN_POSITIVE)).sqrt()
 }
+
+/// Largest error of one value against the RMS of `b`: max_i ‖a_i − b_i‖ / RMS(‖b‖)
+/// (what an RMS figure hides: a few particles far off).
+pub fn max_relative_error(a: &[Vec3], b: &[Vec3]) -> f64 {
+    let den: f64 =
+        b.iter().map(|y| y.as_dvec3().length_squared()).sum::<f64>() / b.len().max(1) as f64;
+    let worst = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (*x - *y).as_dvec3().length())
+        .fold(0.0, f64::max);
+    worst / den.sqrt().max(f64::MIN_POSITIVE)
+}

@@ -37,7 +37,7 @@ use super::kernel::{Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p
 mod direct;
 
 use direct::direct_block;
-pub use direct::{direct_field_at, rms_relative_error};
+pub use direct::{direct_field_at, max_relative_error, rms_relative_error};
 
 /// How the sum is evaluated.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -135,8 +135,11 @@ const Q_MIN: usize = 32;
 /// 0.55: 9.3e-4; with 0.45: 3.5e-4), on a settled layer the quadrupole M2P
 /// (1.6e-3 either way), so the default θ = 0.22 keeps θ_L = 0.45.
 const THETA_L_PER_THETA: f32 = 2.05;
-/// Largest M2L opening angle (beyond it the order-6 expansions lose accuracy quickly).
-const THETA_L_MAX: f32 = 0.6;
+/// Largest M2L opening angle by default (beyond it the order-6 expansions
+/// lose accuracy quickly: θ = 0.5 on the lattice layer of 40,960 gives
+/// 5.6e-3 with 0.6, 2.5e-2 with 0.8). A rough sum may take a larger one
+/// ([`DipoleSum::with_m2l_cap`]).
+pub const THETA_L_MAX: f32 = 0.6;
 
 /// A block's direct ranges (near, distant) and multipole cells, while building.
 type BlockLists = (Vec<(u32, u32)>, Vec<(u32, u32)>, Vec<u32>);
@@ -175,6 +178,8 @@ pub struct DipoleSum {
     scratch: Vec<Vec3>,
     /// Sorted positions at the build, for [`DipoleSum::move_to`].
     built: Vec<Vec3>,
+    /// The cap on the M2L opening angle θ_L.
+    m2l_cap: f32,
 }
 
 /// Interleaves the low 21 bits of x, y, z.
@@ -194,6 +199,14 @@ fn morton(x: u32, y: u32, z: u32) -> u64 {
 impl DipoleSum {
     /// Prepares the sum for `positions` (m), smoothing radius `h` (m).
     pub fn new(positions: &[Vec3], h: f32, method: Method) -> Self {
+        Self::with_m2l_cap(positions, h, method, THETA_L_MAX)
+    }
+
+    /// [`DipoleSum::new`] with the M2L opening angle θ_L = min(2.05 θ, `cap`)
+    /// instead of min(2.05 θ, [`THETA_L_MAX`]) (`cap` < 1: the expansions
+    /// diverge as the radii's sum reaches the distance).
+    pub fn with_m2l_cap(positions: &[Vec3], h: f32, method: Method, cap: f32) -> Self {
+        let cap = cap.min(0.95);
         let n = positions.len();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut codes = vec![0u64; n];
@@ -252,11 +265,12 @@ impl DipoleSum {
             locals: Vec::new(),
             scratch: vec![Vec3::ZERO; n],
             built,
+            m2l_cap: cap,
         };
         match method {
             Method::Tree { theta, leaf_size } if n > 0 => {
                 s.build_tree(&sorted_codes, leaf_size.max(1));
-                let candidates = s.build_groups((theta * THETA_L_PER_THETA).min(THETA_L_MAX));
+                let candidates = s.build_groups((theta * THETA_L_PER_THETA).min(cap));
                 s.build_lists(theta, &candidates);
             }
             _ => {
@@ -307,6 +321,11 @@ impl DipoleSum {
     /// The summation method.
     pub fn method(&self) -> Method {
         self.method
+    }
+
+    /// The cap on the M2L opening angle ([`DipoleSum::with_m2l_cap`]).
+    pub fn m2l_cap(&self) -> f32 {
+        self.m2l_cap
     }
 
     /// Number of particles.

@@ -448,6 +448,8 @@ impl Node for SphNode {
             forces_ms,
             pressure_ms,
             integrate_ms,
+            density_iterations = stats.density_iterations,
+            divergence_iterations = stats.divergence_iterations,
             "sph phases"
         );
         ctx.emit("particles", out);

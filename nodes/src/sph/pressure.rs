@@ -270,6 +270,36 @@ pub struct SolveSettings {
 /// the prediction expands (2.2 iterations) threw the dam break's first
 /// particles at 4.5 instead of 1.4 m/s and failed the column as well;
 /// releasing in every iteration (a two-sided Jacobi) diverged.
+///
+/// Tried 2026-12-20 (issue 19) on the same layer (SPH alone, 60 steps:
+/// mean density iterations of steps 20–59, 8.7 with this code) and on the
+/// column test (max speed, limit 0.25 m/s; rms speed, limit 0.06 m/s; 0.178
+/// / 0.046 with this code). Where a particle is compressed the solve only
+/// ever adds stiffness, so any warm start near 1 ratchets the pressure up;
+/// the column, whose gravity compresses it per step (g dt²/spacing 0.08 %)
+/// less than the tolerance, runs on the warm start and its two forced
+/// iterations, and jitters:
+/// - a projected two-sided Jacobi (the whole last stiffness; where the
+///   prediction expands and k > 0, k lowered by ω e α/dt², never below 0):
+///   ω = 0.5 diverged on the layer within 5 steps; ω = 0.25 took 2.2
+///   iterations stopping on the compression alone (with the residual that
+///   also counts over-pressure, min(−e, k dt²/α), it stays above 1e-3 for
+///   over 15 iterations: half the layer sits just below rest density), but
+///   the column reached 0.34 m/s (ω 0.5) and 0.67 m/s (ω 0.25, LCP residual);
+/// - SPlisHSPlasH's condition (the stiffness kept only where the particle is
+///   compressed; tested on the current density ρ_i from the lists, not on a
+///   prediction, which would cost a pass): whole where ρ_i ≥ 1 / nothing
+///   elsewhere 4.0 iterations but column 0.51 m/s; whole / half 3.05, 0.50
+///   m/s; 0.9 / half 0.30 m/s; 0.8 / half 0.44 m/s; 0.7 / half 6.5
+///   iterations and the column at 0.183 / 0.051 m/s when the half was
+///   applied as 0.7 × (0.5 / 0.7), but 0.227 / 0.067 m/s (fails) with the
+///   same factors applied directly: the column's speeds hang on rounding
+///   there, and its rms rises with the warm start (0.046 → 0.05–0.07);
+/// - min_iterations 0 (no forced iterations) blew up the dam break with
+///   any warm start from 0.9; min_iterations 1 for the density solve failed
+///   the column (0.43 m/s): the second iteration is needed; 1 for the
+///   divergence solve alone passed (0.243 / 0.056 m/s, a thin margin) and
+///   saved only 0.3 of its 2.0 iterations per step on the layer.
 pub const WARM_START: f32 = 0.5;
 
 impl Dfsph {

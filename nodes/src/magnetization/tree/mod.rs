@@ -203,10 +203,10 @@ impl DipoleSum {
     }
 
     /// [`DipoleSum::new`] with the M2L opening angle θ_L = min(2.05 θ, `cap`)
-    /// instead of min(2.05 θ, [`THETA_L_MAX`]) (`cap` < 1: the expansions
-    /// diverge as the radii's sum reaches the distance).
+    /// instead of min(2.05 θ, [`THETA_L_MAX`]); `cap` in (0, 1) (the
+    /// expansions diverge as the radii's sum reaches the distance).
     pub fn with_m2l_cap(positions: &[Vec3], h: f32, method: Method, cap: f32) -> Self {
-        let cap = cap.min(0.95);
+        assert!(cap > 0.0 && cap < 1.0, "M2L cap {cap} outside (0, 1)");
         let n = positions.len();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut codes = vec![0u64; n];

@@ -18,7 +18,8 @@
 //!
 //! `pipeline/ferrofluid_growth` runs the same scene at 10,240 and 163,840
 //! particles (footprint 32 × 32 and 128 × 128 mm; no accuracy check), for the
-//! cost's growth with N. `FF_STEPS` overrides the step count; for tuning,
+//! cost's growth with N. `FF_STEPS` overrides the step count and
+//! `FF_CHECKS` (e.g. `140,141,142`) the steps checked; for tuning,
 //! `FF_MAG_PARAMS` adds parameters to the magnetization node (YAML flow
 //! mapping entries, e.g. `theta: 0.22, inner_theta: 0.6`).
 
@@ -79,6 +80,8 @@ struct Snapshot {
     h: Option<Arc<Stream>>,
     m: Option<Arc<Stream>>,
     force: Option<Arc<Stream>>,
+    /// The magnetization's `tree_rebuilt` at this step.
+    rebuilt: Option<f64>,
 }
 
 /// Times each step, counts the magnetization's evaluations and keeps the
@@ -132,6 +135,14 @@ impl Observer for Watch {
             });
         }
         let s = self.snapshots.last_mut().expect("pushed above");
+        if key == "magnetization/metrics" {
+            s.rebuilt = v.as_metrics().and_then(|m| {
+                m.values
+                    .iter()
+                    .find(|(name, _)| name == "tree_rebuilt")
+                    .map(|(_, x)| *x)
+            });
+        }
         let slot = match key.as_str() {
             "sph/particles" => &mut s.particles,
             "magnet/h0" => &mut s.h0,
@@ -265,7 +276,12 @@ fn run_scene(side: usize, steps: u64, checks: &[u64], name: &str) -> Result<Benc
         let mut at = Vec::new();
         for s in &watch.snapshots {
             let (h, f) = accuracy(s)?;
-            at.push(serde_json::json!({ "step": s.step, "h_error": h, "force_error": f }));
+            at.push(serde_json::json!({
+                "step": s.step,
+                "h_error": h,
+                "force_error": f,
+                "tree_rebuilt": s.rebuilt,
+            }));
             h_err = h_err.max(h);
             f_err = f_err.max(f);
         }
@@ -288,7 +304,14 @@ fn steps(opts: &BenchOptions) -> u64 {
 pub fn ferrofluid(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let steps = steps(opts);
     // Three steps spread over the run (the last one only with --quick).
-    let checks: Vec<u64> = if opts.quick {
+    let checks: Vec<u64> = if let Ok(list) = std::env::var("FF_CHECKS") {
+        list.split(',')
+            .map(|s| s.trim().parse::<u64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| {
+                anyhow!("FF_CHECKS `{list}`: expected step numbers separated by commas ({e})")
+            })?
+    } else if opts.quick {
         vec![steps - 1]
     } else {
         vec![steps / 3, 2 * steps / 3, steps - 1]

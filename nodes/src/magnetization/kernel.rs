@@ -160,6 +160,19 @@ pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize
     }
 }
 
+/// [`p2p_far`] for sources that were at least `h` from every target when
+/// the tree was built, but have moved since (a kept tree): a pair that has
+/// come within `h` takes the smoothed factor, as [`p2p`] gives it (AVX2: the
+/// smoothed branch only for the 8 pairs that hold one; elsewhere [`p2p`]).
+pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    match isa() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        Isa::Avx2 => unsafe { super::simd::p2p_moved_avx2(t, acc, s, lo, hi, h) },
+        _ => p2p(t, acc, s, lo, hi, h),
+    }
+}
+
 /// The portable (auto-vectorized, AVX2 when present) loop of [`p2p`]: the
 /// reference of the intrinsic loops, and what runs without AVX-512 or AVX2+FMA.
 #[multiversion(targets("x86_64+avx2+fma"))]

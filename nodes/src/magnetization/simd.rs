@@ -197,9 +197,12 @@ fn twice_rsqrt_avx2(x: __m256) -> __m256 {
     _mm256_mul_ps(u, t)
 }
 
-/// AVX2+FMA [`super::kernel::p2p`] (`NEAR`) and [`super::kernel::p2p_far`]
-/// (not `NEAR`: the caller guarantees every pair is at least `h` apart, so
-/// neither the smoothed polynomial nor the select is computed).
+/// AVX2+FMA [`super::kernel::p2p`] (`NEAR`), [`super::kernel::p2p_far`]
+/// (neither `NEAR` nor `CHECK`: every pair is at least `h` apart, so neither
+/// the smoothed polynomial nor the select is computed) and
+/// [`super::kernel::p2p_moved`] (`CHECK`: the pairs were at least `h` apart
+/// when the tree was built, so the smoothed factor is computed only for the
+/// 8 pairs where one has since come within `h`, a compare per 8 pairs).
 ///
 /// Written for the FMA pipes, which bound it on AMD Zen 3 (the portable
 /// loop's square root and division are slower there than this 1/r): with
@@ -211,7 +214,7 @@ fn twice_rsqrt_avx2(x: __m256) -> __m256 {
 ///
 /// Call only where AVX2 and FMA are available (the caller checks).
 #[target_feature(enable = "avx2,fma")]
-fn p2p_avx2_impl<const NEAR: bool>(
+fn p2p_avx2_impl<const NEAR: bool, const CHECK: bool>(
     t: &TargetBlock,
     acc: &mut Acc,
     s: &Sources,
@@ -251,14 +254,18 @@ fn p2p_avx2_impl<const NEAR: bool>(
             let dy = _mm256_sub_ps(ty, set(sy[k]));
             let dz = _mm256_sub_ps(tz, set(sz[k]));
             let r2 = _mm256_fmadd_ps(dx, dx, _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dz, dz)));
-            let z = if NEAR {
+            // Beyond h at the tree's build, but a kept tree's particles have
+            // moved since: a pair that came within h takes the smoothed factor.
+            let smooth =
+                NEAR || CHECK && _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(r2, h2)) != 0;
+            let z = if smooth {
                 twice_rsqrt_avx2(_mm256_add_ps(r2, tiny))
             } else {
                 twice_rsqrt_avx2(r2)
             };
             let z2 = _mm256_mul_ps(z, z);
             let mut b = _mm256_mul_ps(_mm256_mul_ps(z2, z2), z);
-            if NEAR {
+            if smooth {
                 let q = _mm256_mul_ps(_mm256_mul_ps(r2, z), half_inv_h);
                 let near =
                     _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, _mm256_fmadd_ps(q, c3, c2), c1), c0);
@@ -288,7 +295,7 @@ fn p2p_avx2_impl<const NEAR: bool>(
 /// Call only where AVX2 and FMA are available (the caller checks).
 #[target_feature(enable = "avx2,fma")]
 pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx2_impl::<true>(t, acc, s, lo, hi, h)
+    p2p_avx2_impl::<true, false>(t, acc, s, lo, hi, h)
 }
 
 /// AVX2+FMA [`super::kernel::p2p_far`]: every pair at least `h` apart.
@@ -296,7 +303,16 @@ pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usiz
 /// Call only where AVX2 and FMA are available (the caller checks).
 #[target_feature(enable = "avx2,fma")]
 pub fn p2p_far_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx2_impl::<false>(t, acc, s, lo, hi, h)
+    p2p_avx2_impl::<false, false>(t, acc, s, lo, hi, h)
+}
+
+/// AVX2+FMA [`super::kernel::p2p_moved`]: every pair at least `h` apart
+/// when the tree was built, not necessarily now.
+///
+/// Call only where AVX2 and FMA are available (the caller checks).
+#[target_feature(enable = "avx2,fma")]
+pub fn p2p_moved_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_avx2_impl::<false, true>(t, acc, s, lo, hi, h)
 }
 
 /// AVX2+FMA [`super::kernel::m2p`]: [`m2p`] on 8 lanes, the same operations
@@ -591,6 +607,21 @@ mod tests {
                     want[a]
                 );
             }
+        }
+        // Pairs that came within h (a kept tree's moved particles) take the
+        // smoothed factor in the moved tree's loop: the same sums as `p2p`.
+        let (mut all_far, mut all_near) = (Acc::default(), Acc::default());
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        unsafe {
+            p2p_moved_avx2(&t, &mut all_far, &s, 0, s.x.len(), h as f32);
+            p2p_avx2(&t, &mut all_near, &s, 0, s.x.len(), h as f32);
+        }
+        for j in 0..BLOCK {
+            let (f, n) = (
+                [all_far.x[j], all_far.y[j], all_far.z[j]],
+                [all_near.x[j], all_near.y[j], all_near.z[j]],
+            );
+            assert_eq!(f, n, "lane {j}: moved-tree loop {f:?} vs near loop {n:?}");
         }
     }
 

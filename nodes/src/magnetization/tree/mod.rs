@@ -32,7 +32,9 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::fmm::{self, Local, Multipole as Expansion, NQ, Potential};
-use super::kernel::{Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p2p, p2p_far};
+use super::kernel::{
+    Acc, BLOCK, INV_4PI, Multipole, Sources, TargetBlock, m2p, p2p, p2p_far, p2p_moved,
+};
 
 mod direct;
 
@@ -180,6 +182,8 @@ pub struct DipoleSum {
     built: Vec<Vec3>,
     /// The cap on the M2L opening angle θ_L.
     m2l_cap: f32,
+    /// Whether [`DipoleSum::move_to`] has moved a particle since the build.
+    moved: bool,
 }
 
 /// Interleaves the low 21 bits of x, y, z.
@@ -266,6 +270,7 @@ impl DipoleSum {
             scratch: vec![Vec3::ZERO; n],
             built,
             m2l_cap: cap,
+            moved: false,
         };
         match method {
             Method::Tree { theta, leaf_size } if n > 0 => {
@@ -292,25 +297,30 @@ impl DipoleSum {
     /// expansion centres and every interaction list. The expansions stay exact
     /// about any centre, but the acceptance tests of the build were made for
     /// the old positions, so the sum is as accurate as the build's only while
-    /// particles have moved little against the cell sizes and the smoothing
-    /// radius; the caller rebuilds past that. Returns the largest
+    /// particles have moved little against the cell sizes; the caller
+    /// rebuilds past that. (Leaves summed directly as wholly beyond the
+    /// smoothing radius are checked pair by pair from then on, so a pair that
+    /// comes within it is smoothed: [`p2p_moved`].) Returns the largest
     /// displacement of a particle since the build, m.
     pub fn move_to(&mut self, positions: &[Vec3]) -> f32 {
         assert_eq!(positions.len(), self.len());
         let order = &self.order;
         let built = &self.built;
         let s = &mut self.src;
-        s.x.par_iter_mut()
-            .zip(s.y.par_iter_mut().zip(s.z.par_iter_mut()))
-            .zip(built.par_iter())
-            .enumerate()
-            .map(|(k, ((x, (y, z)), b))| {
-                let p = positions[order[k] as usize];
-                (*x, *y, *z) = (p.x, p.y, p.z);
-                (p - *b).length_squared()
-            })
-            .reduce(|| 0.0, f32::max)
-            .sqrt()
+        let moved =
+            s.x.par_iter_mut()
+                .zip(s.y.par_iter_mut().zip(s.z.par_iter_mut()))
+                .zip(built.par_iter())
+                .enumerate()
+                .map(|(k, ((x, (y, z)), b))| {
+                    let p = positions[order[k] as usize];
+                    (*x, *y, *z) = (p.x, p.y, p.z);
+                    (p - *b).length_squared()
+                })
+                .reduce(|| 0.0, f32::max)
+                .sqrt();
+        self.moved |= moved > 0.0;
+        moved
     }
 
     /// The smoothing radius h, m.
@@ -834,8 +844,10 @@ impl DipoleSum {
                     for &(a, e) in &this.near[blk.near.0 as usize..blk.near.1 as usize] {
                         p2p(&t, &mut acc, s, a as usize, e as usize, this.h);
                     }
+                    // Beyond h at the build; a kept tree checks that they still are.
+                    let distant = if this.moved { p2p_moved } else { p2p_far };
                     for &(a, e) in &this.distant[blk.distant.0 as usize..blk.distant.1 as usize] {
-                        p2p_far(&t, &mut acc, s, a as usize, e as usize, this.h);
+                        distant(&t, &mut acc, s, a as usize, e as usize, this.h);
                     }
                     let far = &this.far[blk.far.0 as usize..blk.far.1 as usize];
                     // Gather the block's multipoles contiguously for the inner loop

@@ -1,6 +1,6 @@
 # The Rosensweig instability grown by the fluid itself (issue 22): a 3 mm
 # layer of oil-based ferrofluid (Ferrotec EFH-1 preset, chi = 1.5 linear)
-# in a flat dish 60 mm across (6.1 critical wavelengths) in a uniform
+# in a flat dish 90 mm across (9.2 critical wavelengths) in a uniform
 # vertical field ramped slowly through the critical value. No `spikes`
 # node: every crest on the surface is grown by SPH + magnetization + force.
 #
@@ -11,9 +11,13 @@
 #   H0_c = H_in + M_c = 10.71 kA/m (a wide layer in a normal field: B is
 #   continuous, H_in = H0 / (1 + chi)).
 # The ramp: 0 to 6 kA/m (0.56 H0_c) by 0.2 s while the initial lattice
-# settles, then linear to 15 kA/m (1.40 H0_c) at 1.7 s (6 kA/m per s).
-# About 8,500 particles at 1 mm spacing.
-clock: { dt: 0.001, duration: 1.7, seed: 1 }   # s
+# settles, then 6 kA/m per s, to 14.1 kA/m (1.31 H0_c) at the end, 1.55 s.
+# The dish is wide because onset starts at the wall (a finite layer's field
+# is strongest at its rim) and its front then runs inward: in a 60 mm dish
+# it reached the central disk first and set its wavelength (2.5-3 lambda_c),
+# in this one the centre goes unstable on its own (docs/rosensweig.md).
+# 19,128 particles at 1 mm spacing; 14 min on 2 cores.
+clock: { dt: 0.001, duration: 1.55, seed: 1 }   # s
 
 nodes:
   - id: sph
@@ -24,8 +28,8 @@ nodes:
       xsph: 0.05                # damps the settling of the initial lattice
       contact_angle: 0.0        # rad: the oil-based fluid wets the dish (adhesion; without it the layer draws back from the wall)
       surface_tension: 0.0105   # N/m: the SPH's surface tension at 1 mm is 2.75 x its parameter (drop oscillation, docs/rosensweig.md), so the fluid's is the preset's 0.029
-      container: { kind: dish, center: [0, 0, 0], radius: 0.03, height: 0.012 }   # m
-      fluid: { shape: cylinder, center: [0, 0, 0], radius: 0.03, height: 0.003 }  # m
+      container: { kind: dish, center: [0, 0, 0], radius: 0.045, height: 0.012 }   # m
+      fluid: { shape: cylinder, center: [0, 0, 0], radius: 0.045, height: 0.003 }  # m
     # The Kelvin body force, and M for the magnetic normal traction mu0 M_n^2/2
     # at the free surface that the body force misses (docs/rosensweig.md).
     inputs: { force: force/force@prev, magnetization: magnetization/m@prev }
@@ -55,7 +59,7 @@ nodes:
     type: surface_pattern
     every: 1/30s                # with the recording of its inputs, so `replay --recompute pattern` sees what the run saw
     params:
-      radius: 0.02              # m: the central disk, one lambda_c inside the wall
+      radius: 0.02              # m: the central disk, 2.5 lambda_c inside the wall
       susceptibility: 1.5       # as magnetization's chi
     inputs: { particles: sph/particles, h0: field/h0, m: magnetization/m }
 
@@ -66,11 +70,11 @@ nodes:
 
   - id: frames
     type: render
-    every: 0.1s                 # 17 frames, at the fields of graphs/rosensweig_procedural.yaml
+    every: 0.1s                 # 16 frames, at the fields of graphs/rosensweig_procedural.yaml
     params:
       width: 480                # px
       height: 360               # px
-      dish_radius: 0.03         # m, as the container
+      dish_radius: 0.045        # m, as the container
       dish_height: 0.012        # m
       sheet_frames: 8
     inputs: { mesh: surface/mesh, magnets: field/magnets }

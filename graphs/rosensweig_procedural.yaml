@@ -4,7 +4,7 @@
 # 13-16) instead of grown by the fluid. One step per frame: its frames and
 # contact sheet are at the fields of rosensweig.yaml's frames, for the side-
 # by-side pictures in the README (docs/rosensweig.md).
-clock: { dt: 0.1, duration: 1.7 }   # s: one frame every 0.1 s of the ramp
+clock: { dt: 0.1, duration: 1.6 }   # s: one frame every 0.1 s of the ramp (0 to 1.5 s)
 
 nodes:
   - id: fluid
@@ -12,7 +12,7 @@ nodes:
     params:
       shape: cylinder
       center: [0, 0, 0.0005]    # m, base half a spacing above the dish floor
-      radius: 0.0295            # m
+      radius: 0.0445            # m
       height: 0.0025            # m: top particles at 3 mm less half a spacing
       spacing: 0.001            # m
       density: 1210             # kg/m³
@@ -52,7 +52,7 @@ nodes:
     params:
       width: 480                # px
       height: 360               # px
-      dish_radius: 0.03         # m
+      dish_radius: 0.045        # m
       dish_height: 0.012        # m
       sheet_frames: 8
     inputs: { mesh: spikes/mesh, magnets: field/magnets }

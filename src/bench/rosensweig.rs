@@ -1,15 +1,19 @@
 //! `rosensweig`: the Rosensweig instability grown by the fluid itself
 //! (issue 22), graphs/rosensweig.yaml as shipped: a 3 mm layer of the
-//! ferrofluid preset (χ = 1.5) in a dish 60 mm across, the uniform field
+//! ferrofluid preset (χ = 1.5) in a dish 90 mm across, the uniform field
 //! ramped through its critical value. Opt-in (`--case rosensweig`): about
-//! two minutes at 1 mm spacing on 2 cores.
+//! 15 minutes at 1 mm spacing (19,128 particles) on 2 cores.
 //!
 //! The figures come from the graph's `surface_pattern` node (RMS height of
 //! the central disk, dominant wavelength of its spectrum, peaks and ψ6):
 //! `onset_over_critical`, the applied field (÷ the theory's H0_c) from which
 //! the RMS height stays above 0.2 spacings; `peaks_over_critical`, where it
-//! first exceeds one spacing; at the end of the ramp the wavelength (÷ λ_c),
-//! ψ6 and the peaks' distance (÷ 2λ_c/√3); and `table`, every measurement
+//! first exceeds one spacing; while the crests grow (from the first RMS
+//! above [`GROWING`] spacings to the last before one above [`RUNAWAY`], where
+//! droplets fly) the median wavelength (÷ λ_c) and ψ6,
+//! `growth_wavelength_over_lambda_c` and `growth_psi6`, and the rows they
+//! took; at the end of the ramp the wavelength, ψ6 and the peaks' distance
+//! (÷ 2λ_c/√3); and `table`, every measurement
 //! (applied field ÷ H0_c, M ÷ M_c in the centre, RMS ÷ spacing, wavelength
 //! ÷ λ_c, peaks, ψ6). The table is also printed to stderr.
 //!
@@ -31,6 +35,10 @@ const GRAPH: &str = include_str!("../../graphs/rosensweig.yaml");
 /// RMS height (÷ spacing) of a flat layer and of a layer with peaks (issue 22).
 const FLAT: f64 = 0.2;
 const PEAKED: f64 = 1.0;
+/// RMS heights (spacings) that bound the growth of the crests: from twice
+/// the flat threshold to where the top-most particles are droplets.
+const GROWING: f64 = 0.4;
+const RUNAWAY: f64 = 10.0;
 
 /// One measurement of the pattern node.
 #[derive(Clone, Debug, Default)]
@@ -109,6 +117,34 @@ fn first_above(rows: &[Row], level: f64) -> f64 {
         .map_or(f64::NAN, |r| r.applied)
 }
 
+/// The rows while the crests grow: from the first with an RMS height above
+/// [`GROWING`] up to, not including, the first above [`RUNAWAY`].
+fn growing(rows: &[Row]) -> &[Row] {
+    let Some(a) = rows.iter().position(|r| r.rms > GROWING) else {
+        return &[];
+    };
+    let b = rows[a..]
+        .iter()
+        .position(|r| r.rms > RUNAWAY)
+        .map_or(rows.len(), |k| a + k);
+    &rows[a..b]
+}
+
+/// The median of finite values, NaN for none.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
 /// Runs graphs/rosensweig.yaml and reports onset, amplitude table and pattern.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let registry = crate::run::registry();
@@ -139,6 +175,7 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         );
     }
     let last = rows.last().cloned().unwrap_or_default();
+    let grow = growing(rows);
     let table: Vec<serde_json::Value> = rows
         .iter()
         .map(|r| {
@@ -158,6 +195,12 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
             .with("threads", rayon::current_num_threads() as u64)
             .with("onset_over_critical", stays_above(rows, FLAT))
             .with("peaks_over_critical", first_above(rows, PEAKED))
+            .with(
+                "growth_wavelength_over_lambda_c",
+                median(grow.iter().map(|r| r.wavelength).collect()),
+            )
+            .with("growth_psi6", median(grow.iter().map(|r| r.psi6).collect()))
+            .with("growth_rows", grow.len() as u64)
             .with("final_applied_over_critical", last.applied)
             .with("final_rms_over_spacing", last.rms)
             .with("final_wavelength_over_lambda_c", last.wavelength)
@@ -191,5 +234,18 @@ mod tests {
         assert!((first_above(&r, PEAKED) - 0.6).abs() < 1e-12);
         assert!(stays_above(&rows(&[0.1, 0.3, 0.1]), FLAT).is_nan());
         assert!(first_above(&rows(&[0.1]), PEAKED).is_nan());
+    }
+
+    #[test]
+    fn growth_rows_run_from_above_growing_to_before_runaway() {
+        let r = rows(&[0.1, 0.45, 0.3, 2.0, 9.0, 12.0, 5.0]);
+        let g = growing(&r);
+        let rms: Vec<f64> = g.iter().map(|r| r.rms).collect();
+        assert_eq!(rms, [0.45, 0.3, 2.0, 9.0]);
+        assert!(growing(&rows(&[0.1, 0.2])).is_empty());
+        assert_eq!(growing(&rows(&[0.5, 1.0])).len(), 2);
+        assert_eq!(median(vec![3.0, 1.0, f64::NAN, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0]), 2.5);
+        assert!(median(vec![]).is_nan());
     }
 }

@@ -31,7 +31,7 @@ use ferroflow_nodes::magnets::field_of_dipoles;
 use glam::{DVec3, Vec3};
 use std::time::Instant;
 
-use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+use super::{BenchOptions, BenchRecord, median, time_ms};
 
 /// Default fast-sum settings (the node's defaults).
 pub const THETA: f32 = 0.22;
@@ -105,7 +105,7 @@ fn process_cpu_ms() -> f64 {
 /// Median wall time per call (ms) and mean CPU time per call (ms, all threads).
 fn timed(reps: usize, mut f: impl FnMut()) -> (f64, f64) {
     let c0 = process_cpu_ms();
-    let wall = median_ms(time_ms(reps, &mut f));
+    let wall = median(time_ms(reps, &mut f));
     (wall, (process_cpu_ms() - c0) / reps as f64)
 }
 

@@ -138,8 +138,8 @@ fn cases() -> Vec<Case> {
     ]
 }
 
-/// Median of wall times, ms.
-pub fn median_ms(mut samples: Vec<f64>) -> f64 {
+/// The median of `samples` (wall times in ms, or any figure); NaN for none.
+pub fn median(mut samples: Vec<f64>) -> f64 {
     samples.sort_by(|a, b| a.total_cmp(b));
     if samples.is_empty() {
         return f64::NAN;
@@ -184,7 +184,7 @@ fn engine_overhead(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         return Err(e.into());
     }
     let particles = 1000; // 10 x 10 x 10 lattice
-    let per_step = median_ms(samples) / steps as f64;
+    let per_step = median(samples) / steps as f64;
     Ok(vec![
         BenchRecord::new("engine/lattice_step", particles, per_step).with("steps", steps),
     ])

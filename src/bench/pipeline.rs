@@ -34,7 +34,7 @@ use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
 use ferroflow_nodes::magnetization::tree::rms_relative_error;
 use ferroflow_nodes::magnetization::{DipoleSum, Method};
 
-use super::{BenchOptions, BenchRecord, median_ms};
+use super::{BenchOptions, BenchRecord, median};
 
 const GRAPH: &str = "
 clock: { dt: 0.001, steps: STEPS }
@@ -136,12 +136,7 @@ impl Observer for Watch {
         }
         let s = self.snapshots.last_mut().expect("pushed above");
         if key == "magnetization/metrics" {
-            s.rebuilt = v.as_metrics().and_then(|m| {
-                m.values
-                    .iter()
-                    .find(|(name, _)| name == "tree_rebuilt")
-                    .map(|(_, x)| *x)
-            });
+            s.rebuilt = v.as_metrics().and_then(|m| m.get("tree_rebuilt"));
         }
         let slot = match key.as_str() {
             "sph/particles" => &mut s.particles,
@@ -254,7 +249,7 @@ fn run_scene(side: usize, steps: u64, checks: &[u64], name: &str) -> Result<Benc
     let report = engine.run(steps, &mut [&mut watch], &AtomicBool::new(false))?;
     // The first steps start the solve cold; time the warm ones.
     let warm = watch.step_ms.split_off(watch.step_ms.len().min(3));
-    let mut rec = BenchRecord::new(name, watch.particles, median_ms(warm.clone()))
+    let mut rec = BenchRecord::new(name, watch.particles, median(warm.clone()))
         .with("mean_ms", mean(&warm))
         .with("steps", report.steps)
         .with("threads", rayon::current_num_threads() as u64)
@@ -316,6 +311,12 @@ pub fn ferrofluid(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     } else {
         vec![steps / 3, 2 * steps / 3, steps - 1]
     };
+    if let Some(late) = checks.iter().find(|&&c| c >= steps) {
+        return Err(anyhow!(
+            "FF_CHECKS: step {late} is past the run's last step, {} (steps are numbered from 0)",
+            steps - 1
+        ));
+    }
     Ok(vec![run_scene(64, steps, &checks, "pipeline/ferrofluid")?])
 }
 

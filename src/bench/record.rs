@@ -12,7 +12,7 @@ use anyhow::{Result, anyhow};
 use ferroflow_engine::prelude::*;
 use ferroflow_engine::record::{RecordOptions, Recorder, RunInfo};
 
-use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+use super::{BenchOptions, BenchRecord, median, time_ms};
 
 pub fn recording_cost(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let registry = crate::run::registry();
@@ -53,8 +53,8 @@ pub fn recording_cost(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         }
     };
     let reps = if opts.quick { 3 } else { 5 };
-    let without = median_ms(time_ms(reps, || run(false))) / steps as f64;
-    let with = median_ms(time_ms(reps, || run(true))) / steps as f64;
+    let without = median(time_ms(reps, || run(false))) / steps as f64;
+    let with = median(time_ms(reps, || run(true))) / steps as f64;
     let _ = std::fs::remove_file(&path);
     if let Some(e) = failed {
         return Err(e);

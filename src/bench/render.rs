@@ -8,7 +8,7 @@ use anyhow::{Result, anyhow};
 use ferroflow_nodes::render::{render_once, shapes::spiked_plate, sheet::write_png};
 use glam::Vec3;
 
-use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+use super::{BenchOptions, BenchRecord, median, time_ms};
 
 pub fn spiked_plate_frame(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let mesh = spiked_plate(Vec3::new(0.0, 0.0, 0.004), 0.048, 360, 0.0118, 0.007);
@@ -27,7 +27,7 @@ pub fn spiked_plate_frame(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     });
     let fluid = frame.fluid_coverage.iter().sum::<f32>() / frame.fluid_coverage.len() as f32;
     Ok(vec![
-        BenchRecord::new("render/spiked_plate_640x480", 0, median_ms(times))
+        BenchRecord::new("render/spiked_plate_640x480", 0, median(times))
             .with("triangles", mesh.triangles.len())
             .with("samples_per_pixel", 4)
             .with("threads", rayon::current_num_threads())

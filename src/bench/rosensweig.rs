@@ -27,7 +27,7 @@ use std::time::Instant;
 use anyhow::{Result, anyhow};
 use ferroflow_engine::prelude::*;
 
-use super::{BenchOptions, BenchRecord};
+use super::{BenchOptions, BenchRecord, median};
 
 /// The shipped graph.
 const GRAPH: &str = include_str!("../../graphs/rosensweig.yaml");
@@ -79,12 +79,7 @@ impl Observer for Watch {
             return Ok(());
         }
         if let Some(m) = v.as_metrics() {
-            let get = |k: &str| {
-                m.values
-                    .iter()
-                    .find(|(n, _)| n == k)
-                    .map_or(f64::NAN, |(_, v)| *v)
-            };
+            let get = |k: &str| m.get(k).unwrap_or(f64::NAN);
             self.rows.push(Row {
                 t,
                 applied: get("applied_over_critical"),
@@ -130,19 +125,10 @@ fn growing(rows: &[Row]) -> &[Row] {
     &rows[a..b]
 }
 
-/// The median of finite values, NaN for none.
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+/// The median of the finite values (a figure the pattern node did not report
+/// is NaN), NaN for none.
+fn finite_median(v: impl Iterator<Item = f64>) -> f64 {
+    median(v.filter(|x| x.is_finite()).collect())
 }
 
 /// Runs graphs/rosensweig.yaml and reports onset, amplitude table and pattern.
@@ -197,9 +183,9 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
             .with("peaks_over_critical", first_above(rows, PEAKED))
             .with(
                 "growth_wavelength_over_lambda_c",
-                median(grow.iter().map(|r| r.wavelength).collect()),
+                finite_median(grow.iter().map(|r| r.wavelength)),
             )
-            .with("growth_psi6", median(grow.iter().map(|r| r.psi6).collect()))
+            .with("growth_psi6", finite_median(grow.iter().map(|r| r.psi6)))
             .with("growth_rows", grow.len() as u64)
             .with("final_applied_over_critical", last.applied)
             .with("final_rms_over_spacing", last.rms)
@@ -244,8 +230,8 @@ mod tests {
         assert_eq!(rms, [0.45, 0.3, 2.0, 9.0]);
         assert!(growing(&rows(&[0.1, 0.2])).is_empty());
         assert_eq!(growing(&rows(&[0.5, 1.0])).len(), 2);
-        assert_eq!(median(vec![3.0, 1.0, f64::NAN, 2.0]), 2.0);
-        assert_eq!(median(vec![4.0, 1.0]), 2.5);
-        assert!(median(vec![]).is_nan());
+        assert_eq!(finite_median([3.0, 1.0, f64::NAN, 2.0].into_iter()), 2.0);
+        assert_eq!(finite_median([4.0, 1.0].into_iter()), 2.5);
+        assert!(finite_median(std::iter::empty()).is_nan());
     }
 }

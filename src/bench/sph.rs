@@ -10,7 +10,7 @@ use anyhow::{Result, anyhow};
 use ferroflow_engine::graph::Graph;
 use ferroflow_engine::prelude::*;
 
-use super::{BenchOptions, BenchRecord, median_ms};
+use super::{BenchOptions, BenchRecord, median};
 
 /// Records each step's wall time and the sph node's metrics.
 struct Probe {
@@ -86,7 +86,7 @@ pub fn dam_break(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     };
     let m = &probe.metrics;
     let n = m.first().and_then(|x| x.get("particles")).unwrap_or(0.0) as usize;
-    let ms = median_ms(probe.step_ms.clone());
+    let ms = median(probe.step_ms.clone());
     let outside: f64 = m.iter().filter_map(|x| x.get("outside")).sum();
     Ok(vec![
         BenchRecord::new("sph/dam_break", n, ms)

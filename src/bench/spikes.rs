@@ -13,7 +13,7 @@
 use anyhow::{Result, anyhow};
 use ferroflow_nodes::spikes::{self, SpikeInputs};
 
-use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+use super::{BenchOptions, BenchRecord, median, time_ms};
 
 /// Measures spike synthesis on the benchmark frame.
 pub fn frame(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
@@ -30,7 +30,7 @@ pub fn frame(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     };
     let (out, report) = spikes::synthesize(&inputs, &settings);
     let reps = if opts.quick { 3 } else { 10 };
-    let ms = median_ms(time_ms(reps, || {
+    let ms = median(time_ms(reps, || {
         std::hint::black_box(spikes::synthesize(&inputs, &settings));
     }));
     let volume_error = (report.volume_after / report.volume_before - 1.0).abs();
@@ -60,7 +60,7 @@ pub fn frame(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     for _ in 0..3 {
         step(&mut tracker);
     }
-    let tracked_ms = median_ms(time_ms(reps, || {
+    let tracked_ms = median(time_ms(reps, || {
         std::hint::black_box(step(&mut tracker));
     }));
     let tracked_tips = tracker.tips.len();

@@ -10,7 +10,7 @@
 use anyhow::{Result, anyhow};
 use ferroflow_nodes::surface::{self, SurfaceParams, scenes};
 
-use super::{BenchOptions, BenchRecord, median_ms, time_ms};
+use super::{BenchOptions, BenchRecord, median, time_ms};
 
 const N: usize = 40_960;
 const SPACING: f32 = 0.0025;
@@ -45,7 +45,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
                 format!("{name}_isotropic")
             };
             out.push(
-                BenchRecord::new(&case, particles.len(), median_ms(samples))
+                BenchRecord::new(&case, particles.len(), median(samples))
                     .with("triangles", mesh.triangles.len())
                     .with("vertices", mesh.vertices.len())
                     .with("surface_particles", stats.surface_particles)

@@ -20,7 +20,7 @@
 //! `FF_SIDES` (e.g. `32,64`) override θ, the leaf size and the layer sizes;
 //! `FF_NO_DIRECT` skips the direct sum (for profiling the fast one).
 
-use anyhow::Result;
+use anyhow::{Result, anyhow, bail};
 use ferroflow_nodes::lattice::Shape;
 use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
 use ferroflow_nodes::magnetization::tree::{
@@ -39,11 +39,11 @@ pub const THETA: f32 = 0.22;
 pub const LEAF: usize = 24;
 const SPACING: f64 = 0.001;
 
-fn layer(n_side: usize) -> Vec<Vec3> {
+fn layer(n_side: usize) -> Result<Vec<Vec3>> {
     // `FF_POSITIONS=file`: the particles of a recorded step instead (raw
     // little-endian f32 x, y, z per particle), to tune on a settled fluid.
     if let Some(path) = std::env::var_os("FF_POSITIONS") {
-        return read_positions(&path);
+        return read_positions("FF_POSITIONS", &path);
     }
     let w = n_side as f64 * SPACING;
     let mut pos = Shape::Box {
@@ -53,10 +53,7 @@ fn layer(n_side: usize) -> Vec<Vec3> {
     .fill(SPACING);
     // `FF_JITTER=a`: move each particle by up to ±a spacings per axis
     // (deterministic), as a settled fluid's particles sit off the lattice.
-    let jitter: f32 = std::env::var("FF_JITTER")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0.0);
+    let jitter: f32 = super::env_value("FF_JITTER", "a displacement in spacings")?.unwrap_or(0.0);
     if jitter > 0.0 {
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = || {
@@ -70,19 +67,27 @@ fn layer(n_side: usize) -> Vec<Vec3> {
             *p += Vec3::new(next(), next(), next()) * (jitter * SPACING as f32);
         }
     }
-    pos
+    Ok(pos)
 }
 
-/// Raw little-endian f32 x, y, z per particle.
-fn read_positions(path: &std::ffi::OsStr) -> Vec<Vec3> {
-    let bytes = std::fs::read(path).unwrap_or_default();
+/// Raw little-endian f32 x, y, z per particle, from the file that the
+/// variable `var` names.
+fn read_positions(var: &str, path: &std::ffi::OsStr) -> Result<Vec<Vec3>> {
+    let shown = std::path::Path::new(path).display();
+    let bytes = std::fs::read(path).map_err(|e| anyhow!("{var} {shown}: {e}"))?;
+    if bytes.is_empty() || bytes.len() % 12 != 0 {
+        bail!(
+            "{var} {shown}: {} bytes; expected raw little-endian f32 x, y, z per particle (a non-zero multiple of 12 bytes)",
+            bytes.len()
+        );
+    }
     let f: Vec<f32> = bytes
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect();
-    f.chunks_exact(3)
+    Ok(f.chunks_exact(3)
         .map(|c| Vec3::new(c[0], c[1], c[2]))
-        .collect()
+        .collect())
 }
 
 /// CPU time of this process (all threads), ms, from /proc (10 ms ticks); NaN elsewhere.
@@ -110,21 +115,19 @@ fn timed(reps: usize, mut f: impl FnMut()) -> (f64, f64) {
 }
 
 pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let theta = std::env::var("FF_THETA")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(THETA);
-    let leaf = std::env::var("FF_LEAF")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(LEAF);
+    let theta: f32 = super::env_value("FF_THETA", "an opening angle")?.unwrap_or(THETA);
+    if !(theta > 0.0 && theta < 1.0) {
+        bail!("FF_THETA `{theta}`: expected an opening angle in (0, 1)");
+    }
+    let leaf: usize = super::env_value("FF_LEAF", "a leaf size")?.unwrap_or(LEAF);
+    if leaf == 0 {
+        bail!("FF_LEAF `0`: expected at least 1 particle per leaf");
+    }
     let mut out = Vec::new();
-    let sides: Vec<usize> = std::env::var("FF_SIDES")
-        .ok()
-        .map(|s| s.split(',').filter_map(|x| x.parse().ok()).collect())
-        .unwrap_or(vec![32, 64, 128]);
+    let sides: Vec<usize> =
+        super::env_list("FF_SIDES", "layer sizes")?.unwrap_or(vec![32, 64, 128]);
     for n_side in sides {
-        let pos = layer(n_side);
+        let pos = layer(n_side)?;
         let n = pos.len();
         let magnet = ferroflow_engine::stream::FieldSource {
             kind: ferroflow_engine::stream::SourceKind::Dipole,
@@ -165,7 +168,14 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         let mut pos = pos;
         let mut moved_by = 0.0;
         if let Some(path) = std::env::var_os("FF_MOVED") {
-            pos = read_positions(&path);
+            pos = read_positions("FF_MOVED", &path)?;
+            if pos.len() != n {
+                bail!(
+                    "FF_MOVED {}: {} particles; expected the {n} the tree was built for",
+                    std::path::Path::new(&path).display(),
+                    pos.len()
+                );
+            }
             moved_by = sum.move_to(&pos);
         }
         let reps = if opts.quick { 10 } else { 30 };

@@ -138,6 +138,54 @@ fn cases() -> Vec<Case> {
     ]
 }
 
+/// A bench tuning variable (`FF_…`): `None` when unset; an error naming the
+/// variable, its value and `expected` when it does not parse.
+pub fn env_value<T: std::str::FromStr>(name: &str, expected: &str) -> Result<Option<T>>
+where
+    T::Err: std::fmt::Display,
+{
+    var(name)?
+        .map(|s| parse_value(name, &s, expected))
+        .transpose()
+}
+
+/// A bench tuning variable holding a comma-separated list, as [`env_value`].
+pub fn env_list<T: std::str::FromStr>(name: &str, expected: &str) -> Result<Option<Vec<T>>>
+where
+    T::Err: std::fmt::Display,
+{
+    var(name)?
+        .map(|s| parse_list(name, &s, expected))
+        .transpose()
+}
+
+fn var(name: &str) -> Result<Option<String>> {
+    match std::env::var(name) {
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(e) => bail!("{name}: {e}"),
+        Ok(s) => Ok(Some(s)),
+    }
+}
+
+fn parse_value<T: std::str::FromStr>(name: &str, s: &str, expected: &str) -> Result<T>
+where
+    T::Err: std::fmt::Display,
+{
+    s.trim()
+        .parse()
+        .map_err(|e| anyhow::anyhow!("{name} `{s}`: expected {expected} ({e})"))
+}
+
+fn parse_list<T: std::str::FromStr>(name: &str, s: &str, expected: &str) -> Result<Vec<T>>
+where
+    T::Err: std::fmt::Display,
+{
+    s.split(',')
+        .map(|x| x.trim().parse::<T>())
+        .collect::<Result<Vec<T>, _>>()
+        .map_err(|e| anyhow::anyhow!("{name} `{s}`: expected {expected} separated by commas ({e})"))
+}
+
 /// The median of `samples` (wall times in ms, or any figure); NaN for none.
 pub fn median(mut samples: Vec<f64>) -> f64 {
     samples.sort_by(|a, b| a.total_cmp(b));
@@ -238,4 +286,37 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tuning_variables_parse_or_say_what_was_expected() {
+        assert_eq!(
+            parse_value::<u64>("FF_STEPS", " 12 ", "a number").unwrap(),
+            12
+        );
+        let e = parse_value::<u64>("FF_STEPS", "x", "a whole number of steps").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "FF_STEPS `x`: expected a whole number of steps (invalid digit found in string)"
+        );
+        assert_eq!(
+            parse_list::<u64>("FF_CHECKS", "3, 7", "steps").unwrap(),
+            [3, 7]
+        );
+        let e = parse_list::<usize>("FF_SIDES", "8,a", "layer sizes").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "FF_SIDES `8,a`: expected layer sizes separated by commas (invalid digit found in string)"
+        );
+        // Unset is no value, not an error.
+        assert!(
+            env_value::<u64>("FF_SURELY_UNSET_VARIABLE", "x")
+                .unwrap()
+                .is_none()
+        );
+    }
 }

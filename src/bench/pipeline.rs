@@ -18,8 +18,10 @@
 //!
 //! `pipeline/ferrofluid_growth` runs the same scene at 10,240 and 163,840
 //! particles (footprint 32 × 32 and 128 × 128 mm; no accuracy check), for the
-//! cost's growth with N. `FF_STEPS` overrides the step count and
-//! `FF_CHECKS` (e.g. `140,141,142`) the steps checked; for tuning,
+//! cost's growth with N. `FF_STEPS` overrides the step count (the first
+//! 3 steps start the solve cold and are not timed: a run of 3 or fewer has
+//! NaN for its times) and `FF_CHECKS` (e.g. `140,141,142`) the steps
+//! checked; a value that does not parse is an error. For tuning,
 //! `FF_MAG_PARAMS` adds parameters to the magnetization node (YAML flow
 //! mapping entries, e.g. `theta: 0.22, inner_theta: 0.6`).
 
@@ -288,28 +290,23 @@ fn run_scene(side: usize, steps: u64, checks: &[u64], name: &str) -> Result<Benc
     Ok(rec)
 }
 
-fn steps(opts: &BenchOptions) -> u64 {
-    std::env::var("FF_STEPS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(if opts.quick { 20 } else { 300 })
+/// The run's steps: `FF_STEPS`, else 20 with `--quick` and 300 without.
+fn steps(opts: &BenchOptions) -> Result<u64> {
+    match super::env_value::<u64>("FF_STEPS", "a whole number of steps")? {
+        Some(0) => Err(anyhow!("FF_STEPS `0`: expected at least 1 step")),
+        Some(n) => Ok(n),
+        None => Ok(if opts.quick { 20 } else { 300 }),
+    }
 }
 
 /// `pipeline/ferrofluid` at 40,960 particles, with its accuracy figures.
 pub fn ferrofluid(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let steps = steps(opts);
+    let steps = steps(opts)?;
     // Three steps spread over the run (the last one only with --quick).
-    let checks: Vec<u64> = if let Ok(list) = std::env::var("FF_CHECKS") {
-        list.split(',')
-            .map(|s| s.trim().parse::<u64>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| {
-                anyhow!("FF_CHECKS `{list}`: expected step numbers separated by commas ({e})")
-            })?
-    } else if opts.quick {
-        vec![steps - 1]
-    } else {
-        vec![steps / 3, 2 * steps / 3, steps - 1]
+    let checks: Vec<u64> = match super::env_list("FF_CHECKS", "step numbers")? {
+        Some(list) => list,
+        None if opts.quick => vec![steps - 1],
+        None => vec![steps / 3, 2 * steps / 3, steps - 1],
     };
     if let Some(late) = checks.iter().find(|&&c| c >= steps) {
         return Err(anyhow!(
@@ -322,7 +319,7 @@ pub fn ferrofluid(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
 
 /// `pipeline/ferrofluid_growth`: the same at 10,240 and 163,840 particles.
 pub fn growth(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let steps = steps(opts);
+    let steps = steps(opts)?;
     [32, 128]
         .into_iter()
         .map(|side| run_scene(side, steps, &[], "pipeline/ferrofluid"))

@@ -15,6 +15,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 
+mod drop_release;
 mod magnetization;
 mod pipeline;
 mod rosensweig;
@@ -118,6 +119,11 @@ fn cases() -> Vec<Case> {
         Case {
             name: "rosensweig",
             run: rosensweig::run,
+            opt_in: true,
+        },
+        Case {
+            name: "drop_release",
+            run: drop_release::run,
             opt_in: true,
         },
         Case {

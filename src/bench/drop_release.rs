@@ -19,14 +19,12 @@
 //! e.g. `FF_DROP_SET='sph.spacing=0.00075;sph.viscosity=0'`.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-use std::time::Instant;
 
-use anyhow::{Result, anyhow, bail};
+use anyhow::{Result, bail};
 use ferroflow_engine::prelude::*;
 use glam::DVec3;
 
-use super::{BenchOptions, BenchRecord};
+use super::{BenchOptions, BenchRecord, run_shipped};
 
 /// The shipped graph.
 const GRAPH: &str = include_str!("../../graphs/drop_release.yaml");
@@ -144,24 +142,9 @@ impl Observer for Watch {
 
 /// Runs graphs/drop_release.yaml and reports the release figures.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let registry = crate::run::registry();
-    let sets: Vec<String> = std::env::var("FF_DROP_SET")
-        .unwrap_or_default()
-        .split(';')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(String::from)
-        .collect();
-    let graph = load_graph_str(GRAPH, "graphs/drop_release.yaml", &sets, &registry)
-        .map_err(|d| anyhow!("{d}"))?;
-    let steps = graph.spec.clock.total_steps();
-    let end = steps as f64 * graph.spec.clock.dt;
-    let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow!("{d}"))?;
     let mut watch = Watch::default();
-    let start = Instant::now();
-    let report = engine.run(steps, &mut [&mut watch], &AtomicBool::new(false))?;
-    let seconds = start.elapsed().as_secs_f64();
-    let r = release(&watch.samples, end)?;
+    let run = run_shipped(GRAPH, "graphs/drop_release.yaml", "FF_DROP_SET", &mut watch)?;
+    let r = release(&watch.samples, run.end)?;
     eprintln!("{:>7} {:>8}", "t − 0.6", "A/A_rel");
     let mut next = RELEASE;
     for &(t, a) in &watch.samples {
@@ -170,12 +153,12 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
             next = t + 0.012;
         }
     }
-    let per_step = seconds * 1e3 / report.steps.max(1) as f64;
+    let per_step = run.seconds * 1e3 / run.steps.max(1) as f64;
     Ok(vec![
         BenchRecord::new("drop_release", watch.particles, per_step)
-            .with("sets", sets.join(";"))
-            .with("steps", report.steps)
-            .with("seconds", seconds)
+            .with("sets", run.sets.join(";"))
+            .with("steps", run.steps)
+            .with("seconds", run.seconds)
             .with("release_quadrupole_m2", r.at_release)
             .with("first_min_over_release", r.first_min)
             .with("first_min_after_s", r.first_min_after)

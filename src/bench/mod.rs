@@ -150,7 +150,7 @@ pub fn env_value<T: std::str::FromStr>(name: &str, expected: &str) -> Result<Opt
 where
     T::Err: std::fmt::Display,
 {
-    var(name)?
+    var_value(name)?
         .map(|s| parse_value(name, &s, expected))
         .transpose()
 }
@@ -160,12 +160,13 @@ pub fn env_list<T: std::str::FromStr>(name: &str, expected: &str) -> Result<Opti
 where
     T::Err: std::fmt::Display,
 {
-    var(name)?
+    var_value(name)?
         .map(|s| parse_list(name, &s, expected))
         .transpose()
 }
 
-fn var(name: &str) -> Result<Option<String>> {
+/// An environment variable: `None` when unset, an error when not Unicode.
+fn var_value(name: &str) -> Result<Option<String>> {
     match std::env::var(name) {
         Err(std::env::VarError::NotPresent) => Ok(None),
         Err(e) => bail!("{name}: {e}"),
@@ -190,6 +191,54 @@ where
         .map(|x| x.trim().parse::<T>())
         .collect::<Result<Vec<T>, _>>()
         .map_err(|e| anyhow::anyhow!("{name} `{s}`: expected {expected} separated by commas ({e})"))
+}
+
+/// A shipped graph's run for a bench case: what [`run_shipped`] did.
+pub struct ShippedRun {
+    /// The `--set` overrides it applied.
+    pub sets: Vec<String>,
+    /// Steps run.
+    pub steps: u64,
+    /// Simulated time at the end, s.
+    pub end: f64,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// Runs a shipped graph (`text`, read from `file`) to its end with the
+/// `--set` overrides that the variable `var` holds (separated by `;`),
+/// feeding `observer`.
+pub fn run_shipped(
+    text: &str,
+    file: &str,
+    var: &str,
+    observer: &mut dyn ferroflow_engine::run::Observer,
+) -> Result<ShippedRun> {
+    use ferroflow_engine::prelude::*;
+    let registry = crate::run::registry();
+    let sets: Vec<String> = var_value(var)?
+        .unwrap_or_default()
+        .split(';')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(String::from)
+        .collect();
+    let graph = load_graph_str(text, file, &sets, &registry).map_err(|d| anyhow::anyhow!("{d}"))?;
+    let steps = graph.spec.clock.total_steps();
+    let end = steps as f64 * graph.spec.clock.dt;
+    let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow::anyhow!("{d}"))?;
+    let start = Instant::now();
+    let report = engine.run(
+        steps,
+        &mut [observer],
+        &std::sync::atomic::AtomicBool::new(false),
+    )?;
+    Ok(ShippedRun {
+        sets,
+        steps: report.steps,
+        end,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// The median of `samples` (wall times in ms, or any figure); NaN for none.

@@ -21,13 +21,11 @@
 //! `FF_RW_SET='sph.spacing=0.0015;force.interface_traction=false'`.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-use std::time::Instant;
 
-use anyhow::{Result, anyhow};
+use anyhow::Result;
 use ferroflow_engine::prelude::*;
 
-use super::{BenchOptions, BenchRecord, median};
+use super::{BenchOptions, BenchRecord, median, run_shipped};
 
 /// The shipped graph.
 const GRAPH: &str = include_str!("../../graphs/rosensweig.yaml");
@@ -133,22 +131,9 @@ fn finite_median(v: impl Iterator<Item = f64>) -> f64 {
 
 /// Runs graphs/rosensweig.yaml and reports onset, amplitude table and pattern.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let registry = crate::run::registry();
-    let sets: Vec<String> = std::env::var("FF_RW_SET")
-        .unwrap_or_default()
-        .split(';')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(String::from)
-        .collect();
-    let graph = load_graph_str(GRAPH, "graphs/rosensweig.yaml", &sets, &registry)
-        .map_err(|d| anyhow!("{d}"))?;
-    let steps = graph.spec.clock.total_steps();
-    let mut engine = Engine::new(graph, &registry, None).map_err(|d| anyhow!("{d}"))?;
     let mut watch = Watch::default();
-    let start = Instant::now();
-    let report = engine.run(steps, &mut [&mut watch], &AtomicBool::new(false))?;
-    let minutes = start.elapsed().as_secs_f64() / 60.0;
+    let run = run_shipped(GRAPH, "graphs/rosensweig.yaml", "FF_RW_SET", &mut watch)?;
+    let minutes = run.seconds / 60.0;
     let rows = &watch.rows;
     eprintln!(
         "{:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>5} {:>6}",
@@ -172,11 +157,11 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
             })
         })
         .collect();
-    let per_step = minutes * 60e3 / report.steps.max(1) as f64;
+    let per_step = run.seconds * 1e3 / run.steps.max(1) as f64;
     Ok(vec![
         BenchRecord::new("rosensweig", watch.particles, per_step)
-            .with("sets", sets.join(";"))
-            .with("steps", report.steps)
+            .with("sets", run.sets.join(";"))
+            .with("steps", run.steps)
             .with("minutes", minutes)
             .with("threads", rayon::current_num_threads() as u64)
             .with("onset_over_critical", stays_above(rows, FLAT))

@@ -39,12 +39,18 @@ pub const THETA: f32 = 0.22;
 pub const LEAF: usize = 24;
 const SPACING: f64 = 0.001;
 
-fn layer(n_side: usize) -> Result<Vec<Vec3>> {
-    // `FF_POSITIONS=file`: the particles of a recorded step instead (raw
-    // little-endian f32 x, y, z per particle), to tune on a settled fluid.
-    if let Some(path) = std::env::var_os("FF_POSITIONS") {
-        return read_positions("FF_POSITIONS", &path);
+/// The particle sets to time: a lattice layer per side of `sides`, or with
+/// `FF_POSITIONS=file` the particles of a recorded step instead (raw
+/// little-endian f32 x, y, z per particle, read once), to tune on a settled fluid.
+fn layers(sides: &[usize]) -> Result<Vec<Vec<Vec3>>> {
+    match std::env::var_os("FF_POSITIONS") {
+        Some(path) => Ok(vec![read_positions("FF_POSITIONS", &path)?]),
+        None => sides.iter().map(|&s| layer(s)).collect(),
     }
+}
+
+/// A lattice layer `n_side` particles wide and 10 deep.
+fn layer(n_side: usize) -> Result<Vec<Vec3>> {
     let w = n_side as f64 * SPACING;
     let mut pos = Shape::Box {
         min: DVec3::new(-w / 2.0, -w / 2.0, 0.0),
@@ -126,8 +132,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let mut out = Vec::new();
     let sides: Vec<usize> =
         super::env_list("FF_SIDES", "layer sizes")?.unwrap_or(vec![32, 64, 128]);
-    for n_side in sides {
-        let pos = layer(n_side)?;
+    for pos in layers(&sides)? {
         let n = pos.len();
         let magnet = ferroflow_engine::stream::FieldSource {
             kind: ferroflow_engine::stream::SourceKind::Dipole,

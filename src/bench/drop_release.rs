@@ -143,7 +143,13 @@ impl Observer for Watch {
 /// Runs graphs/drop_release.yaml and reports the release figures.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let mut watch = Watch::default();
-    let run = run_shipped(GRAPH, "graphs/drop_release.yaml", "FF_DROP_SET", &mut watch)?;
+    let run = run_shipped(
+        GRAPH,
+        "graphs/drop_release.yaml",
+        "FF_DROP_SET",
+        &[],
+        &mut watch,
+    )?;
     let r = release(&watch.samples, run.end)?;
     eprintln!("{:>7} {:>8}", "t − 0.6", "A/A_rel");
     let mut next = RELEASE;

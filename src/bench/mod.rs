@@ -15,6 +15,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 
+mod capillary_wave;
 mod drop_release;
 mod magnetization;
 mod pipeline;
@@ -122,6 +123,11 @@ fn cases() -> Vec<Case> {
             opt_in: true,
         },
         Case {
+            name: "capillary_wave",
+            run: capillary_wave::run,
+            opt_in: true,
+        },
+        Case {
             name: "drop_release",
             run: drop_release::run,
             opt_in: true,
@@ -206,23 +212,25 @@ pub struct ShippedRun {
 }
 
 /// Runs a shipped graph (`text`, read from `file`) to its end with the
-/// `--set` overrides that the variable `var` holds (separated by `;`),
-/// feeding `observer`.
+/// `--set` overrides that the variable `var` holds (separated by `;`), then
+/// those of `extra`, feeding `observer`.
 pub fn run_shipped(
     text: &str,
     file: &str,
     var: &str,
+    extra: &[&str],
     observer: &mut dyn ferroflow_engine::run::Observer,
 ) -> Result<ShippedRun> {
     use ferroflow_engine::prelude::*;
     let registry = crate::run::registry();
-    let sets: Vec<String> = var_value(var)?
+    let mut sets: Vec<String> = var_value(var)?
         .unwrap_or_default()
         .split(';')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(String::from)
         .collect();
+    sets.extend(extra.iter().map(|s| s.to_string()));
     let graph = load_graph_str(text, file, &sets, &registry).map_err(|d| anyhow::anyhow!("{d}"))?;
     let steps = graph.spec.clock.total_steps();
     let end = steps as f64 * graph.spec.clock.dt;

@@ -132,7 +132,13 @@ fn finite_median(v: impl Iterator<Item = f64>) -> f64 {
 /// Runs graphs/rosensweig.yaml and reports onset, amplitude table and pattern.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     let mut watch = Watch::default();
-    let run = run_shipped(GRAPH, "graphs/rosensweig.yaml", "FF_RW_SET", &mut watch)?;
+    let run = run_shipped(
+        GRAPH,
+        "graphs/rosensweig.yaml",
+        "FF_RW_SET",
+        &[],
+        &mut watch,
+    )?;
     let minutes = run.seconds / 60.0;
     let rows = &watch.rows;
     eprintln!(

@@ -27,6 +27,7 @@ pub mod solver;
 #[cfg(test)]
 mod tests;
 pub mod traction;
+pub mod wave;
 
 use ferroflow_engine::prelude::*;
 use ferroflow_engine::spec::{Seg, YamlPath};
@@ -77,6 +78,11 @@ fn fluid_specs() -> Vec<ParamSpec> {
         "initial fluid: a shape filled at `spacing`, or `input`: the `particles` input at step 0",
     )
     .constant();
+    specs.push(ParamSpec::structure(
+        "wave",
+        wave::param_specs(),
+        "box: start with one standing surface wave cos(2π (x − min.x)/λ), the velocity of its linear mode in a layer of the box's depth",
+    ));
     specs
 }
 
@@ -148,6 +154,8 @@ pub struct SphNode {
     solver: Option<Solver>,
     /// Wall time of the solver's phases over the run, s (see [`PHASES`]).
     phase_s: [f64; 5],
+    /// A standing wave still to be kicked in (`fluid.wave`).
+    wave: Option<wave::Wave>,
 }
 
 /// Names of the solver's phases, in the order of `StepStats::phase_ms`.
@@ -245,6 +253,7 @@ impl SphNode {
             preset,
             solver: None,
             phase_s: [0.0; 5],
+            wave: None,
         };
         if fluid.str("shape") != "input" {
             let shape = Shape::from_params(fluid).map_err(|e| under("fluid", e))?;
@@ -279,6 +288,10 @@ impl SphNode {
                 settings.sound_speed = 10.0 * (2.0 * 9.81 * height).sqrt();
                 node.settings = settings;
             }
+            let wave =
+                wave::Wave::from_params(fluid.structure("wave"), fluid.str("shape"), (lo, hi))
+                    .map_err(|e| under("fluid", under("wave", e)))?;
+            node.wave = wave;
             let v = vec![Vec3::ZERO; x.len()];
             node.solver = Some(
                 Solver::new(settings, container, x, v).map_err(|m| NodeError::param("fluid", m))?,
@@ -403,6 +416,10 @@ impl Node for SphNode {
             .min(settings_changed.max_iterations);
         solver.settings.max_iterations = settings_changed.max_iterations;
         solver.settings.max_substeps = settings_changed.max_substeps;
+        if let Some(w) = self.wave.filter(|w| t >= w.at - 1e-6 * ctx.dt) {
+            solver.add_velocity(|x| w.velocity(x));
+            self.wave = None;
+        }
         let stats = solver.step(ctx.dt, &inputs, &accel);
         let mut out = Particles {
             spacing: solver.settings.spacing as f32,

@@ -593,6 +593,14 @@ impl Solver {
         end
     }
 
+    /// Adds `dv(x)` to the velocity of the particle at each `x`, m/s.
+    pub fn add_velocity(&mut self, dv: impl Fn(Vec3) -> Vec3 + Sync) {
+        self.v
+            .par_iter_mut()
+            .zip(self.x.par_iter())
+            .for_each(|(v, &x)| *v += dv(x));
+    }
+
     /// Writes the state in external order.
     pub fn export(
         &self,

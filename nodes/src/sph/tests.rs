@@ -406,3 +406,49 @@ fn ferrofluid_layer_rests_flat_in_a_dish() {
         "layer top between {lo} and {hi} m"
     );
 }
+
+#[test]
+fn a_standing_wave_is_kicked_in_at_its_time() {
+    let e = build_err(
+        "fluid: {shape: sphere, radius: 0.1, center: [0.5, 0.5, 0.5], wave: {speed: 0.01}}",
+    );
+    assert!(
+        e.contains("wave") && e.contains("`box`") && e.contains("`sphere`"),
+        "{e}"
+    );
+    let layer = "preset: ferrofluid\nspacing: 0.001\ncontainer: {kind: box, min: [0, 0, 0], max: [0.03, 0.015, 0.012], open_top: true}\nfluid: {shape: box, min: [0, 0, 0], max: [0.03, 0.015, 0.003], ";
+    let e = build_err(&format!(
+        "{layer}wave: {{speed: 0.01, wavelength: 0.007}}}}"
+    ));
+    assert!(
+        e.contains("wavelength") && e.contains("8.571 half wavelengths"),
+        "{e}"
+    );
+    // Kicked at 2 ms: before it the layer has no cos(kx) motion; one step
+    // after, its top row moves as the mode, w0 sinh(k z')/sinh(k d) at
+    // z' = 2.5 mm.
+    let (w0, k) = (0.02f64, std::f64::consts::TAU / 0.01);
+    let p = params(&format!(
+        "{layer}wave: {{speed: {w0}, wavelength: 0.01, at: 0.002}}}}"
+    ));
+    let mode = |parts: &Particles| {
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        for (x, v) in parts.positions.iter().zip(&parts.velocities) {
+            if x.z > 0.002 {
+                let c = (k * x.x as f64).cos();
+                num += v.z as f64 * c;
+                den += c * c;
+            }
+        }
+        num / den
+    };
+    let want = w0 * (k * 0.0025).sinh() / (k * 0.003).sinh();
+    let (before, _) = run(&mut SphNode::build(&p).unwrap(), &p, 2, 0.001);
+    assert!(mode(&before).abs() < 0.1 * want, "{} {want}", mode(&before));
+    let (after, _) = run(&mut SphNode::build(&p).unwrap(), &p, 3, 0.001);
+    assert!(
+        (mode(&after) / want - 1.0).abs() < 0.25,
+        "{} {want}",
+        mode(&after)
+    );
+}

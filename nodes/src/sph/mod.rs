@@ -1,7 +1,9 @@
 //! `sph`: the fluid (paper §4.1). Incompressible DFSPH (Bender & Koschier
 //! 2015) or the paper's weakly compressible scheme, viscosity, Akinci
 //! surface tension, boundary-particle walls for a box or a round dish, and
-//! a z-order-sorted cell-list neighbour search, parallel and deterministic.
+//! a z-order-sorted cell-list neighbour search, parallel and deterministic;
+//! optionally a standing surface wave kicked into the fluid (`fluid.wave`,
+//! [`wave`]), whose period measures the surface's restoring force.
 //!
 //! Ports: optional input `particles` (initial fluid, read at step 0 when
 //! `fluid.shape: input`), optional input `force` (Kelvin force density,
@@ -81,7 +83,7 @@ fn fluid_specs() -> Vec<ParamSpec> {
     specs.push(ParamSpec::structure(
         "wave",
         wave::param_specs(),
-        "box: start with one standing surface wave cos(2π (x − min.x)/λ), the velocity of its linear mode in a layer of the box's depth",
+        "box: one standing surface wave cos(2π (x − min.x)/λ) kicked in at `at`: the velocity of its linear mode in a layer of the box's depth is added to the fluid's",
     ));
     specs
 }

@@ -19,7 +19,13 @@
 //!   theory's gravity wave instead of the SPH's;
 //! - `omega_1_s`, `gamma_1_s`, `amplitude_m`, `fit_rms_over_amplitude` of
 //!   each run (`…_reference` for the one without surface tension), and
-//!   `gravity_omega_theory_1_s` = √(g k tanh kd).
+//!   `gravity_omega_theory_1_s` = √(g k tanh kd);
+//! - in a field (`field.field=[0,0,H0]`), `magnetization_reference_a_m`,
+//!   the mean M_z at the kick of the run without surface tension over the
+//!   central half of the box (in x and y),
+//!   `magnetic_term_n_m3` = μ0 M² k/(1 + 1/μ_r) (a wide, deep layer), and
+//!   `omega_reference_theory_1_s` = √((g − that/ρ) k tanh kd): the soft
+//!   mode of linear theory, to set against `omega_reference_1_s`.
 //!
 //! A fit whose RMS misfit exceeds [`POOR_FIT`] of its amplitude is not a
 //! swing (an overdamped or a solid-like layer); it is reported, with a
@@ -109,6 +115,23 @@ impl Layer {
     /// The gravity wave of linear theory, √(g k tanh kd), 1/s.
     pub fn gravity_omega(&self) -> f64 {
         (self.g * self.k_tanh()).sqrt()
+    }
+
+    /// The magnetic term of a wide layer's dispersion relation in a normal
+    /// field (Cowley & Rosensweig 1967, deep layer), μ0 M² k / (1 + 1/μ_r)
+    /// for magnetization `m` (A/m) and susceptibility `chi`, N/m³.
+    pub fn magnetic_term(&self, m: f64, chi: f64) -> f64 {
+        const MU0: f64 = 4.0e-7 * std::f64::consts::PI;
+        if chi <= 0.0 {
+            return 0.0;
+        }
+        MU0 * m * m * self.k / (1.0 + 1.0 / (1.0 + chi))
+    }
+
+    /// The gravity wave softened by the magnetic term `magnetic` (N/m³),
+    /// √((g − magnetic/ρ) k tanh kd), 1/s; 0 past onset.
+    pub fn soft_omega(&self, magnetic: f64) -> f64 {
+        ((self.g - magnetic / self.density).max(0.0) * self.k_tanh()).sqrt()
     }
 }
 
@@ -230,6 +253,11 @@ struct Watch {
     particles: usize,
     /// (t − kick s, amplitude m) from the kick on.
     samples: Vec<(f64, f64)>,
+    /// Mean M_z at the kick of the particles in the central half of the
+    /// box (in x and y), A/m, and the graph's χ.
+    magnetization: Option<(f64, f64)>,
+    /// The last particles' positions.
+    last: Vec<glam::Vec3>,
 }
 
 impl Observer for Watch {
@@ -240,12 +268,31 @@ impl Observer for Watch {
         &mut self,
         graph: &ferroflow_engine::graph::Graph,
         node: usize,
-        _: usize,
+        port: usize,
         _: u64,
         t: f64,
         v: &Arc<Stream>,
     ) -> Result<(), ferroflow_engine::run::BoxError> {
         let n = &graph.nodes[node];
+        let kicked = self.layer.is_some_and(|l| t >= l.at - 1e-9);
+        if n.id.as_str() == "magnetization" && n.info.outputs[port].name == "m" && kicked {
+            if let (None, Some(m), Some(l)) = (self.magnetization, v.as_vector_field(), self.layer)
+            {
+                // The central half of the box in x and y, away from its rim.
+                let inside = |p: &glam::Vec3| {
+                    let d = (p.as_dvec3() - l.min) / l.size;
+                    (0.25..0.75).contains(&d.x) && (0.25..0.75).contains(&d.y)
+                };
+                let (sum, count) = self
+                    .last
+                    .iter()
+                    .zip(&m.values)
+                    .filter(|(p, _)| inside(p))
+                    .fold((0.0, 0usize), |(s, c), (_, m)| (s + m.z as f64, c + 1));
+                self.magnetization =
+                    Some((sum / count.max(1) as f64, n.params.f64("susceptibility")));
+            }
+        }
         if n.id.as_str() != "sph" {
             return Ok(());
         }
@@ -257,6 +304,7 @@ impl Observer for Watch {
         }
         let layer = self.layer.expect("set above");
         self.particles = p.len();
+        self.last.clone_from(&p.positions);
         // The recorded state is the end of the step that started at t − dt.
         if t >= layer.at - 1e-9 {
             self.samples
@@ -267,7 +315,7 @@ impl Observer for Watch {
 }
 
 /// One run of the graph with `extra` overrides: the layer and the swing.
-fn swing(extra: &[&str]) -> Result<(Layer, Swing, usize, f64)> {
+fn swing(extra: &[&str]) -> Result<(Layer, Swing, usize, f64, Option<(f64, f64)>)> {
     let mut watch = Watch::default();
     let run = run_shipped(GRAPH, FILE, "FF_WAVE_SET", extra, &mut watch)?;
     let Some(layer) = watch.layer else {
@@ -281,13 +329,17 @@ fn swing(extra: &[&str]) -> Result<(Layer, Swing, usize, f64)> {
             s.misfit
         );
     }
-    Ok((layer, s, watch.particles, run.seconds))
+    Ok((layer, s, watch.particles, run.seconds, watch.magnetization))
 }
 
 /// Runs graphs/capillary_wave.yaml with and without surface tension.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let (layer, s, n, seconds) = swing(&[])?;
-    let (_, s0, _, seconds0) = swing(&["sph.surface_tension=0"])?;
+    let (layer, s, n, seconds, _) = swing(&[])?;
+    let (_, s0, _, seconds0, m0) = swing(&["sph.surface_tension=0"])?;
+    // The reference run's magnetization at the kick, and the magnetic
+    // term of a wide layer's dispersion relation it gives.
+    let (mz, chi) = m0.unwrap_or((0.0, 0.0));
+    let magnetic = layer.magnetic_term(mz, chi);
     let sigma = layer.sigma(s.omega, s0.omega);
     let sigma_theory = layer.sigma(s.omega, layer.gravity_omega());
     eprintln!(
@@ -317,7 +369,10 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
             .with("gamma_reference_1_s", s0.gamma)
             .with("amplitude_reference_m", s0.amplitude)
             .with("fit_rms_over_amplitude_reference", s0.misfit)
-            .with("gravity_omega_theory_1_s", layer.gravity_omega()),
+            .with("gravity_omega_theory_1_s", layer.gravity_omega())
+            .with("magnetization_reference_a_m", mz)
+            .with("magnetic_term_n_m3", magnetic)
+            .with("omega_reference_theory_1_s", layer.soft_omega(magnetic)),
     ])
 }
 

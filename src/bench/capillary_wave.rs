@@ -256,7 +256,8 @@ struct Watch {
     /// Mean M_z at the kick of the particles in the central half of the
     /// box (in x and y), A/m, and the graph's χ.
     magnetization: Option<(f64, f64)>,
-    /// The last particles' positions.
+    /// The particles' positions at the kick, until the magnetization there
+    /// is measured.
     last: Vec<glam::Vec3>,
 }
 
@@ -304,41 +305,60 @@ impl Observer for Watch {
         }
         let layer = self.layer.expect("set above");
         self.particles = p.len();
-        self.last.clone_from(&p.positions);
         // The recorded state is the end of the step that started at t − dt.
         if t >= layer.at - 1e-9 {
             self.samples
                 .push((t - layer.at, layer.amplitude(&p.positions)));
+            if self.magnetization.is_none() {
+                // For the magnetization output of this step, which follows.
+                self.last.clone_from(&p.positions);
+            }
         }
         Ok(())
     }
 }
 
-/// One run of the graph with `extra` overrides: the layer and the swing.
-fn swing(extra: &[&str]) -> Result<(Layer, Swing, usize, f64, Option<(f64, f64)>)> {
+/// One run of the graph: its layer, swing and magnetization at the kick.
+struct WaveRun {
+    layer: Layer,
+    swing: Swing,
+    particles: usize,
+    magnetization: Option<(f64, f64)>,
+    shipped: super::ShippedRun,
+}
+
+/// Runs the graph with `extra` overrides and fits its swing.
+fn wave_run(extra: &[&str]) -> Result<WaveRun> {
     let mut watch = Watch::default();
-    let run = run_shipped(GRAPH, FILE, "FF_WAVE_SET", extra, &mut watch)?;
+    let shipped = run_shipped(GRAPH, FILE, "FF_WAVE_SET", extra, &mut watch)?;
     let Some(layer) = watch.layer else {
         bail!("{FILE}: node `sph` recorded no particles");
     };
-    let s = fit(&watch.samples)?;
-    if s.misfit > POOR_FIT {
+    let swing = fit(&watch.samples)?;
+    if swing.misfit > POOR_FIT {
         eprintln!(
             "capillary_wave{}: the fit misses by {:.2} of its amplitude: not a clean swing",
             if extra.is_empty() { "" } else { " (reference)" },
-            s.misfit
+            swing.misfit
         );
     }
-    Ok((layer, s, watch.particles, run.seconds, watch.magnetization))
+    Ok(WaveRun {
+        layer,
+        swing,
+        particles: watch.particles,
+        magnetization: watch.magnetization,
+        shipped,
+    })
 }
 
 /// Runs graphs/capillary_wave.yaml with and without surface tension.
 pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
-    let (layer, s, n, seconds, _) = swing(&[])?;
-    let (_, s0, _, seconds0, m0) = swing(&["sph.surface_tension=0"])?;
+    let main = wave_run(&[])?;
+    let reference = wave_run(&["sph.surface_tension=0"])?;
+    let (layer, s, s0) = (main.layer, main.swing, reference.swing);
     // The reference run's magnetization at the kick, and the magnetic
     // term of a wide layer's dispersion relation it gives.
-    let (mz, chi) = m0.unwrap_or((0.0, 0.0));
+    let (mz, chi) = reference.magnetization.unwrap_or((0.0, 0.0));
     let magnetic = layer.magnetic_term(mz, chi);
     let sigma = layer.sigma(s.omega, s0.omega);
     let sigma_theory = layer.sigma(s.omega, layer.gravity_omega());
@@ -352,27 +372,31 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         sigma / layer.sigma
     );
     Ok(vec![
-        BenchRecord::new("capillary_wave", n, (seconds + seconds0) * 1e3)
-            .with("sets", super::var_value("FF_WAVE_SET")?.unwrap_or_default())
-            .with("wavenumber_1_m", layer.k)
-            .with("depth_m", layer.size.z)
-            .with("sigma_parameter_n_m", layer.sigma)
-            .with("sigma_n_m", sigma)
-            .with("sigma_over_parameter", sigma / layer.sigma)
-            .with("sigma_gravity_theory_n_m", sigma_theory)
-            .with("omega_1_s", s.omega)
-            .with("period_ms", std::f64::consts::TAU / s.omega * 1e3)
-            .with("gamma_1_s", s.gamma)
-            .with("amplitude_m", s.amplitude)
-            .with("fit_rms_over_amplitude", s.misfit)
-            .with("omega_reference_1_s", s0.omega)
-            .with("gamma_reference_1_s", s0.gamma)
-            .with("amplitude_reference_m", s0.amplitude)
-            .with("fit_rms_over_amplitude_reference", s0.misfit)
-            .with("gravity_omega_theory_1_s", layer.gravity_omega())
-            .with("magnetization_reference_a_m", mz)
-            .with("magnetic_term_n_m3", magnetic)
-            .with("omega_reference_theory_1_s", layer.soft_omega(magnetic)),
+        BenchRecord::new(
+            "capillary_wave",
+            main.particles,
+            (main.shipped.seconds + reference.shipped.seconds) * 1e3,
+        )
+        .with("sets", main.shipped.sets.join(";"))
+        .with("wavenumber_1_m", layer.k)
+        .with("depth_m", layer.size.z)
+        .with("sigma_parameter_n_m", layer.sigma)
+        .with("sigma_n_m", sigma)
+        .with("sigma_over_parameter", sigma / layer.sigma)
+        .with("sigma_gravity_theory_n_m", sigma_theory)
+        .with("omega_1_s", s.omega)
+        .with("period_ms", std::f64::consts::TAU / s.omega * 1e3)
+        .with("gamma_1_s", s.gamma)
+        .with("amplitude_m", s.amplitude)
+        .with("fit_rms_over_amplitude", s.misfit)
+        .with("omega_reference_1_s", s0.omega)
+        .with("gamma_reference_1_s", s0.gamma)
+        .with("amplitude_reference_m", s0.amplitude)
+        .with("fit_rms_over_amplitude_reference", s0.misfit)
+        .with("gravity_omega_theory_1_s", layer.gravity_omega())
+        .with("magnetization_reference_a_m", mz)
+        .with("magnetic_term_n_m3", magnetic)
+        .with("omega_reference_theory_1_s", layer.soft_omega(magnetic)),
     ])
 }
 

@@ -288,27 +288,44 @@ pub fn nodes(json: bool, plugins: &[PathBuf]) -> Result<ExitCode> {
                 );
             }
         }
-        for p in &info.params {
-            let unit = if p.unit.is_empty() {
-                String::new()
-            } else {
-                format!(" [{}]", p.unit)
-            };
-            let default = match (&p.default, p.required) {
-                (_, true) => "required".to_string(),
-                (Some(d), _) => format!("default {}", serde_json::to_string(d).unwrap_or_default()),
-                (None, _) => "optional".to_string(),
-            };
-            outln!(
-                "    param  {:<14} {}{unit}, {default}: {}",
-                p.name,
-                type_word(&p.ty),
-                p.doc
-            );
-        }
+        print_params(&info.params, "");
         outln!();
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One line per parameter; a struct's fields follow it as `name.field`, and
+/// those of a list of structs as `name[].field`, so that every key a graph
+/// may write is listed.
+fn print_params(params: &[ferroflow_engine::params::ParamSpec], prefix: &str) {
+    use ferroflow_engine::params::ParamType::{List, Struct};
+    for p in params {
+        let name = format!("{prefix}{}", p.name);
+        let unit = if p.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" [{}]", p.unit)
+        };
+        let default = match (&p.default, p.required) {
+            (_, true) => "required".to_string(),
+            (Some(d), _) => format!("default {}", serde_json::to_string(d).unwrap_or_default()),
+            (None, _) => "optional".to_string(),
+        };
+        outln!(
+            "    param  {name:<14} {}{unit}, {default}: {}",
+            type_word(&p.ty),
+            p.doc
+        );
+        match &p.ty {
+            Struct { fields } => print_params(fields, &format!("{name}.")),
+            List { item } => {
+                if let Struct { fields } = item.as_ref() {
+                    print_params(fields, &format!("{name}[]."));
+                }
+            }
+            _ => {}
+        }
+    }
 }
 
 fn type_word(t: &ferroflow_engine::params::ParamType) -> String {

@@ -100,6 +100,14 @@ fn nodes_json_lists_ports_and_parameters_with_units_and_defaults() {
         "{}",
         text(&human)
     );
+    // A struct's fields and a list of structs' item fields are listed too,
+    // with the dotted key a graph writes.
+    for line in [
+        "param  fluid.wave.wavelength float [m], default 0.01",
+        "param  magnets[].position vec3 [m], default [0.0,0.0,-0.05]",
+    ] {
+        assert!(text(&human).contains(line), "`{line}` in {}", text(&human));
+    }
 }
 
 #[test]

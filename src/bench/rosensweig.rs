@@ -15,7 +15,7 @@
 //! took; at the end of the ramp the wavelength, ψ6 and the peaks' distance
 //! (÷ 2λ_c/√3); and `table`, every measurement
 //! (applied field ÷ H0_c, M ÷ M_c in the centre, RMS ÷ spacing, wavelength
-//! ÷ λ_c, peaks, ψ6). The table is also printed to stderr.
+//! ÷ λ_c, peaks, ψ6). Each row is also printed to stderr as it is measured.
 //!
 //! `FF_RW_SET` adds `--set` overrides to the graph (separated by `;`), e.g.
 //! `FF_RW_SET='sph.spacing=0.0015;force.interface_traction=false'`.
@@ -88,6 +88,19 @@ impl Observer for Watch {
                 psi6: get("psi6"),
                 distance: get("peak_distance_over_lattice"),
             });
+            // Printed as it is measured: the full case runs for a quarter
+            // of an hour or more, and this is its progress.
+            if self.rows.len() == 1 {
+                eprintln!(
+                    "{:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>5} {:>6}",
+                    "t s", "H0/H0c", "M/Mc", "rms/d", "λ/λc", "peaks", "ψ6", "a/a_c"
+                );
+            }
+            let r = &self.rows[self.rows.len() - 1];
+            eprintln!(
+                "{:6.2} {:7.3} {:6.3} {:7.3} {:7.3} {:6} {:5.2} {:6.2}",
+                r.t, r.applied, r.m, r.rms, r.wavelength, r.peaks, r.psi6, r.distance
+            );
         }
         Ok(())
     }
@@ -141,16 +154,6 @@ pub fn run(_opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
     )?;
     let minutes = run.seconds / 60.0;
     let rows = &watch.rows;
-    eprintln!(
-        "{:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>5} {:>6}",
-        "t s", "H0/H0c", "M/Mc", "rms/d", "λ/λc", "peaks", "ψ6", "a/a_c"
-    );
-    for r in rows {
-        eprintln!(
-            "{:6.2} {:7.3} {:6.3} {:7.3} {:7.3} {:6} {:5.2} {:6.2}",
-            r.t, r.applied, r.m, r.rms, r.wavelength, r.peaks, r.psi6, r.distance
-        );
-    }
     let last = rows.last().cloned().unwrap_or_default();
     let grow = growing(rows);
     let table: Vec<serde_json::Value> = rows

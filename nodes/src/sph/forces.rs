@@ -665,11 +665,25 @@ mod tests {
         let mut dk = vec![0.0f32; n];
         divergence_rates(&chunks, &local, &v, &mut dk, dt);
         let vector = simd::isa() >= simd::Isa::Avx2;
+        // The full loop runs 8 lanes on AVX-512 too, the rate pass 16 there:
+        // the same terms summed in another order, equal to f32 rounding.
+        let same_lanes = simd::isa() == simd::Isa::Avx2;
+        let dk_max = dk.iter().fold(0.0f32, |a, b| a.max(b.abs()));
         let mut rows = 0;
         for ch in &chunks {
             for i in ch.begin..ch.end {
                 if vector && (ch.hi as usize) < n {
-                    assert_eq!(got_dk[i], dk[i], "particle {i}");
+                    if same_lanes {
+                        assert_eq!(got_dk[i], dk[i], "particle {i}");
+                    } else {
+                        let tol = 1e-6 * dk_max;
+                        assert!(
+                            (got_dk[i] - dk[i]).abs() <= tol,
+                            "particle {i}: {} vs {}",
+                            got_dk[i],
+                            dk[i]
+                        );
+                    }
                     rows += 1;
                 } else {
                     assert!((got_dk[i] - dk[i]).abs() <= 1e-4 * dk[i].abs().max(1.0));

@@ -1,6 +1,8 @@
 //! Containers and their walls: static boundary particles (Akinci et al. 2012)
 //! sampled as a continuation of the fluid lattice, in as many layers as the
 //! kernel support needs, so a fluid particle at a wall sees a full neighbourhood.
+//! Walls finer than the fluid's lattice stand back by [`wall_gap`], so a
+//! fluid layer resting on them keeps its rest density.
 
 use ferroflow_engine::prelude::*;
 use glam::{DVec3, Vec3};
@@ -191,8 +193,9 @@ impl Container {
         hit
     }
 
-    /// Boundary particles for fluid spacing `s`, `layers` deep, m.
-    pub fn sample(&self, s: f64, layers: usize) -> Vec<Vec3> {
+    /// Boundary particles at spacing `s`, `layers` deep, the first layer's
+    /// centres `gap` + s/2 outside the container's surface, m.
+    pub fn sample(&self, s: f64, layers: usize, gap: f64) -> Vec<Vec3> {
         let mut out = Vec::new();
         let l = layers as i64;
         match *self {
@@ -213,8 +216,18 @@ impl Container {
                             if inside {
                                 continue;
                             }
+                            let out_by = |i: i64, n: i64| {
+                                if i < 0 {
+                                    -gap
+                                } else if i >= n {
+                                    gap
+                                } else {
+                                    0.0
+                                }
+                            };
                             let p = min
-                                + DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * d;
+                                + DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * d
+                                + DVec3::new(out_by(i, nx), out_by(j, ny), out_by(k, nz));
                             out.push(p.as_vec3());
                         }
                     }
@@ -227,10 +240,10 @@ impl Container {
             } => {
                 // Floor: square-lattice disks below the floor plane, reaching
                 // under the wall.
-                let rmax = radius + layers as f64 * s;
+                let rmax = radius + gap + layers as f64 * s;
                 let m = (rmax / s).ceil() as i64;
                 for k in 0..l {
-                    let z = center.z - (k as f64 + 0.5) * s;
+                    let z = center.z - gap - (k as f64 + 0.5) * s;
                     for j in -m..m {
                         for i in -m..m {
                             let x = (i as f64 + 0.5) * s;
@@ -245,7 +258,7 @@ impl Container {
                 let nz = (height / s).round().max(1.0) as i64;
                 let dz = height / nz as f64;
                 for k in 0..l {
-                    let r = radius + (k as f64 + 0.5) * s;
+                    let r = radius + gap + (k as f64 + 0.5) * s;
                     let nring = ((2.0 * std::f64::consts::PI * r / s).round() as i64).max(8);
                     for j in 0..nz {
                         let z = center.z + (j as f64 + 0.5) * dz;
@@ -266,6 +279,53 @@ impl Container {
     }
 }
 
+/// How far walls sampled at `bs` stand back from the container's surface
+/// so that a fluid particle of the first layer (at s/2 from the surface, in
+/// a cubic lattice of spacing `s`) has the same density sum as over walls
+/// that continue its lattice, m; 0 when `bs` is `s`. Walls at the surface
+/// would compress that layer: by 3.0 % at h = 2 s and bs = s/2, 1.6 % at
+/// h = 2.5 s (the coarse lattice's half sums are not the continuum's). The
+/// sums are over a planar wall, volumes from [`super::solver::lattice_volume`].
+pub fn wall_gap(s: f64, bs: f64, kernel: &super::kernel::CubicSpline) -> f64 {
+    if bs >= s {
+        return 0.0;
+    }
+    let h = kernel.h() as f64;
+    let (vf, vb) = (
+        super::solver::lattice_volume(s, kernel),
+        super::solver::lattice_volume(bs, kernel),
+    );
+    // Σ V W over a half-lattice of spacing `d` below the height `top`, seen
+    // from (0, 0, s/2); lateral positions (i + ½) d - s/2, as the box's walls.
+    let half_sum = |d: f64, top: f64, v: f64| {
+        let m = (h / d).ceil() as i64 + 1;
+        let mut sum = 0.0;
+        for k in 0..m {
+            let z = top - (k as f64 + 0.5) * d - 0.5 * s;
+            for j in -m..=m {
+                for i in -m..=m {
+                    let x = (i as f64 + 0.5) * d - 0.5 * s;
+                    let y = (j as f64 + 0.5) * d - 0.5 * s;
+                    sum += kernel.w(DVec3::new(x, y, z).length() as f32) as f64;
+                }
+            }
+        }
+        sum * v
+    };
+    let want = half_sum(s, 0.0, vf);
+    // The wall's sum falls as it retreats; it has left the support at s/2.
+    let (mut lo, mut hi) = (0.0, 0.5 * s);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if half_sum(bs, -mid, vb) > want {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -277,10 +337,42 @@ mod tests {
             max: DVec3::new(1.0, 0.5, 0.5),
             open_top: false,
         };
-        let b = c.sample(0.1, 2);
+        let b = c.sample(0.1, 2, 0.0);
         // (10+4)(5+4)(5+4) − 10·5·5
         assert_eq!(b.len(), 14 * 9 * 9 - 250);
         assert!(b.iter().all(|p| !c.contains(*p)));
+    }
+
+    /// The gap against an independent computation (numpy, the same planar
+    /// sums, 2026-12-21): 0.0647 s at h = 2 s, 0.0358 s at h = 2.5 s for
+    /// walls at half the spacing; none for walls at the spacing.
+    #[test]
+    fn finer_walls_stand_back_by_the_gap_that_keeps_rest_density() {
+        use super::super::kernel::CubicSpline;
+        let s = 0.001;
+        for (h, want) in [(2.0, 0.0647), (2.5, 0.0358)] {
+            let k = CubicSpline::new((h * s) as f32);
+            assert_eq!(wall_gap(s, s, &k), 0.0);
+            let gap = wall_gap(s, 0.5 * s, &k) / s;
+            assert!(
+                (gap - want).abs() < 0.002,
+                "h = {h} s: gap {gap} s, want {want} s"
+            );
+        }
+        // And the walls move out by it: the floor's first layer of a box.
+        let c = Container::Box {
+            min: DVec3::ZERO,
+            max: DVec3::splat(0.01),
+            open_top: true,
+        };
+        let zmax = |gap| {
+            c.sample(0.0005, 1, gap)
+                .iter()
+                .filter(|p| p.z < 0.0)
+                .map(|p| p.z)
+                .fold(f32::MIN, f32::max)
+        };
+        assert!((zmax(0.0) + 0.00025).abs() < 1e-7 && (zmax(0.0001) + 0.00035).abs() < 1e-7);
     }
 
     #[test]
@@ -298,6 +390,6 @@ mod tests {
         assert!(c.collide(&mut x, &mut v, 1e-4));
         assert!(c.contains(x));
         assert!(v.x <= 0.0 && v.z >= 0.0);
-        assert!(c.sample(0.005, 2).iter().all(|p| !c.contains(*p)));
+        assert!(c.sample(0.005, 2, 0.0).iter().all(|p| !c.contains(*p)));
     }
 }

@@ -114,6 +114,7 @@ pub fn info() -> NodeTypeInfo {
     .param(ParamSpec::float("xsph", "", 0.0, "XSPH velocity smoothing ε (Monaghan 1989): numerical damping of particle noise, 0 disables").min(0.0).max(1.0))
     .param(ParamSpec::float("spacing", "m", 0.02, "particle spacing (rest diameter)").positive().constant())
     .param(ParamSpec::float("support_radius", "m", 0.04, "kernel support radius h (default: 2 × spacing)").positive().constant().optional())
+    .param(ParamSpec::float("boundary_spacing", "m", 0.02, "spacing of the walls' boundary particles, from a quarter of `spacing` to `spacing` (default: spacing). Finer walls stand back from the container's surface so the fluid resting on them keeps its rest density. Half the spacing makes the walls smooth to the fluid: at `spacing` the fluid's bottom layer sits in the corrugation of the floor's lattice, which makes a thin wetting layer elastic (a 3 mm layer's standing wave feels 6.1 × its σ at h = 2 spacings, 3.2 × at half; 1.6 × and 1.04 × at h = 2.5; docs/rosensweig.md)").positive().constant().optional())
     .param(ParamSpec::vec3("gravity", "m/s²", [0.0, 0.0, -9.81], "gravitational acceleration"))
     .param(ParamSpec::float("density_tolerance", "", 0.001, "tolerated mean compression of the density solve (fraction of ρ0)").positive().max(0.1).constant())
     .param(ParamSpec::float("divergence_tolerance", "", 0.001, "tolerated mean compression rate × dt of the divergence solve (fraction)").positive().max(0.1).constant())
@@ -207,6 +208,20 @@ impl SphNode {
                 ),
             ));
         }
+        let boundary_spacing = p
+            .get("boundary_spacing")
+            .map(|_| p.f64("boundary_spacing"))
+            .unwrap_or(spacing);
+        if boundary_spacing < 0.25 * spacing || boundary_spacing > spacing {
+            return Err(NodeError::param(
+                "boundary_spacing",
+                format!(
+                    "boundary spacing {} m must lie between a quarter of the spacing and the spacing ({} m)",
+                    ferroflow_engine::spec::fmt_num(boundary_spacing),
+                    ferroflow_engine::spec::fmt_num(spacing)
+                ),
+            ));
+        }
         let rest_density = p
             .get("density")
             .map(|_| p.f64("density"))
@@ -239,6 +254,7 @@ impl SphNode {
             rest_density,
             spacing,
             support,
+            boundary_spacing,
             density_tolerance: p.f64("density_tolerance"),
             divergence_tolerance: p.f64("divergence_tolerance"),
             divergence_solve: p.bool("divergence_solve"),

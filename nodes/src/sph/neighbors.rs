@@ -423,7 +423,8 @@ pub struct Local {
     pub alpha: f32,
     /// Number of fluid neighbours.
     pub count: u32,
-    /// Number of fluid and boundary neighbours.
+    /// Number of fluid neighbours plus the boundary neighbours counted in
+    /// fluid particles' volumes (see [`BoundarySet::count_weight`]).
     pub count_all: u32,
 }
 
@@ -468,6 +469,11 @@ pub struct BoundarySet {
     pub cells: CellIndex,
     /// Volume ψ_b of each boundary particle, m³.
     pub volume: f32,
+    /// What one boundary neighbour counts in `Local::count_all`: ψ_b over
+    /// the fluid particle's volume (1 for walls at the fluid's spacing, 1/8
+    /// at half of it), so that a full neighbourhood has the same count at
+    /// any wall spacing.
+    pub count_weight: f32,
 }
 
 impl BoundarySet {
@@ -483,8 +489,16 @@ impl BoundarySet {
             soa,
             cells,
             volume,
+            count_weight: 1.0,
         }
     }
+}
+
+/// `n` boundary neighbours in fluid particles, at `weight` each (see
+/// `BoundarySet::count_weight`).
+#[inline(always)]
+fn wall_count(n: usize, weight: f32) -> u32 {
+    (n as f32 * weight).round() as u32
 }
 
 /// Splits cells into chunks of about `CHUNK` particles (data-determined).
@@ -679,6 +693,7 @@ unsafe fn finish_sums<L: Lanes>(
     cw: simd::SplineConsts,
     ch: &mut Chunk,
     warm: Option<(&[f32], f32)>,
+    count_weight: f32,
 ) -> Sums {
     // SAFETY: as the caller promises.
     unsafe {
@@ -701,7 +716,15 @@ unsafe fn finish_sums<L: Lanes>(
             (0.0, Vec3::ZERO, 0.0, None)
         };
         // Self term W(0) V = kv.
-        (cf.kv + rho_f + rho_b, gsum, sq, m as u32, gb, mb as u32, pw)
+        (
+            cf.kv + rho_f + rho_b,
+            gsum,
+            sq,
+            m as u32,
+            gb,
+            wall_count(mb, count_weight),
+            pw,
+        )
     }
 }
 
@@ -1025,7 +1048,18 @@ fn build_chunk<L: Lanes>(
                     let warm = vout.is_some().then(|| (kw, kw[j]));
                     // SAFETY: as for the filter; hit indices are particles, inside `kw`.
                     let sums = unsafe {
-                        finish_sums::<L>(x[j], mj, h2, bc, &mut hits[j & 1], cf, cw, ch, warm)
+                        finish_sums::<L>(
+                            x[j],
+                            mj,
+                            h2,
+                            bc,
+                            &mut hits[j & 1],
+                            cf,
+                            cw,
+                            ch,
+                            warm,
+                            boundary.count_weight,
+                        )
                     };
                     record::<L>(j, sums, ch, out, vout.as_deref_mut(), kw, dt);
                 }
@@ -1078,7 +1112,15 @@ fn build_chunk<L: Lanes>(
                 rho += boundary.volume * w;
                 gb += d * (boundary.volume * gr);
             }
-            let sums = (rho, gsum, sq, c as u32, gb, m as u32, Some(pw));
+            let sums = (
+                rho,
+                gsum,
+                sq,
+                c as u32,
+                gb,
+                wall_count(m, boundary.count_weight),
+                Some(pw),
+            );
             record::<L>(i, sums, ch, out, vout.as_deref_mut(), kw, dt);
         }
     }

@@ -6,7 +6,7 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::adhesion::{add_adhesion, adhesion_coefficient};
-use super::boundary::Container;
+use super::boundary::{Container, wall_gap};
 use super::forces::{ForceSettings, cohesion_coefficient, integrate_forces};
 use super::kernel::{Cohesion, CubicSpline};
 use super::neighbors::{
@@ -37,6 +37,8 @@ pub struct SolverSettings {
     pub spacing: f64,
     /// Kernel support radius h, m.
     pub support: f64,
+    /// Spacing of the walls' boundary particles, m (≤ spacing).
+    pub boundary_spacing: f64,
     /// Tolerated mean compression of the density solve (fraction).
     pub density_tolerance: f64,
     /// Tolerated mean compression rate × dt of the divergence solve (fraction).
@@ -196,7 +198,9 @@ impl Solver {
         let s = settings.spacing;
         let layers = (settings.support / s).ceil().max(1.0) as usize;
         let (lo, hi) = container.bounds();
-        let margin = DVec3::splat((layers + 1) as f64 * s);
+        let bs = settings.boundary_spacing;
+        let gap = wall_gap(s, bs, &kernel);
+        let margin = DVec3::splat((layers + 1) as f64 * s + gap);
         let cells = ((hi - lo + 2.0 * margin) / settings.support)
             .ceil()
             .element_product();
@@ -208,7 +212,13 @@ impl Solver {
         }
         let grid = Grid::new(lo - margin, hi + margin, settings.support);
         let volume = lattice_volume(s, &kernel);
-        let boundary = BoundarySet::new(&grid, container.sample(s, layers), volume as f32);
+        // The walls: as many layers of boundary particles as the support
+        // needs, each with the volume of its own lattice (Σ V_b W = 1 there).
+        let blayers = (settings.support / bs).ceil().max(1.0) as usize;
+        let bvolume = lattice_volume(bs, &kernel);
+        let walls = container.sample(bs, blayers, gap);
+        let mut boundary = BoundarySet::new(&grid, walls, bvolume as f32);
+        boundary.count_weight = (bvolume / volume) as f32;
         let n = x.len();
         Ok(Solver {
             settings,

@@ -59,15 +59,41 @@ fn fluid_volume(p: &Particles, rho0: f32) -> f64 {
 
 #[test]
 fn rest_column_is_hydrostatic() {
+    rest_column("", 0.25, 0.06);
+}
+
+/// Walls at half the fluid's spacing (8 × the boundary particles, each of
+/// an eighth of the volume, standing back by `wall_gap`) carry the same
+/// column. Their smooth face damps the settling packing's numerical motion
+/// less than the lattice's corrugation: rms 0.09–0.10 m/s over 0.2–3 s
+/// against 0.04–0.09 m/s (measured 2026-12-21), hence the wider limits.
+#[test]
+fn rest_column_is_hydrostatic_on_finer_walls() {
+    rest_column("boundary_spacing: 0.025\n", 0.5, 0.15);
+}
+
+/// A column 0.8 m deep at 5 cm spacing, settled for 0.9 s, then tested
+/// against hydrostatics; `vmax_limit` and `vrms_limit` (m/s) bound the
+/// motion left after settling.
+fn rest_column(extra: &str, vmax_limit: f64, vrms_limit: f64) {
     // Starting from a cubic lattice, the particles settle into a denser
     // packing; XSPH damps that numerical motion (water's ν does not, at 5 cm).
-    let p = params(
+    let p = params(&format!(
         "xsph: 0.1\nspacing: 0.05\nsupport_radius: 0.1\nsurface_tension: 0\n\
-         container: {kind: box, min: [0, 0, 0], max: [0.4, 0.4, 1.2]}\n\
-         fluid: {shape: box, min: [0, 0, 0], max: [0.4, 0.4, 0.8]}\n",
-    );
+         container: {{kind: box, min: [0, 0, 0], max: [0.4, 0.4, 1.2]}}\n\
+         fluid: {{shape: box, min: [0, 0, 0], max: [0.4, 0.4, 0.8]}}\n{extra}"
+    ));
     let mut node = SphNode::build(&p).unwrap();
     let (_, mut m) = run(&mut node, &p, 450, 0.002);
+    // The lattice starts at rest density, walls included: its first step
+    // compresses nothing (walls at half the spacing flush with the surface
+    // gave 6 % at the floor, and the column blew up to 146 m/s).
+    let first = m[0].get("density_error_max").unwrap();
+    assert!(first < 0.005, "first step's max density error {first}");
+    let peak = metric_max(&m, "max_velocity");
+    eprintln!("column: first step's max density error {first}, peak velocity {peak} m/s");
+    // Free fall over the column's height would reach √(2gH) = 4 m/s.
+    assert!(peak < 2.0, "peak velocity while settling {peak} m/s");
     // The last 0.1 s in ten snapshots: the pressure–depth fit below is of
     // their mean, so it tests the state the column rests in, not the jitter
     // of one instant (a single snapshot's correlation moved from 0.95 to
@@ -83,13 +109,12 @@ fn rest_column_is_hydrostatic() {
     let err = last.get("density_error_mean").unwrap();
     assert!(err < 0.005, "mean density error {err}");
     let vmax = last.get("max_velocity").unwrap();
-    // Free fall over the column's height would reach √(2gH) = 4 m/s.
-    assert!(vmax < 0.25, "max velocity after settling {vmax} m/s");
     let vrms = (2.0 * last.get("kinetic_energy").unwrap()
         / (parts.mass as f64 * parts.len() as f64))
         .sqrt();
     eprintln!("column: density error {err}, max velocity {vmax} m/s, rms {vrms} m/s");
-    assert!(vrms < 0.06, "rms velocity after settling {vrms} m/s");
+    assert!(vmax < vmax_limit, "max velocity after settling {vmax} m/s");
+    assert!(vrms < vrms_limit, "rms velocity after settling {vrms} m/s");
     assert_eq!(metric_max(&m, "outside"), 0.0);
     // Pressure against depth below the free surface, fitted by least squares.
     // Per particle (the output keeps their order): mean height and pressure.
@@ -239,6 +264,14 @@ fn invalid_parameters_are_refused_before_the_first_step() {
     assert!(e.contains("container") && e.contains("max"), "{e}");
     let e = build_err("spacing: 0.01\nsupport_radius: 0.001");
     assert!(e.contains("support_radius"), "{e}");
+    for bs in ["0.002", "0.011"] {
+        let e = build_err(&format!("spacing: 0.01\nboundary_spacing: {bs}"));
+        assert!(
+            e.contains("boundary_spacing")
+                && e.contains("between a quarter of the spacing and the spacing"),
+            "{e}"
+        );
+    }
     // A scale whose kernel gradients the half-precision lists cannot hold.
     let e = build_err(
         "spacing: 0.000005\ncontainer: {kind: box, min: [0, 0, 0], max: [0.0001, 0.0001, 0.0001]}\nfluid: {shape: box, min: [0, 0, 0], max: [0.00005, 0.00005, 0.00005]}",

@@ -13,6 +13,8 @@
 # overrides, e.g. `sph.spacing=0.00075` or `field.field=[0,0,6000]`).
 # Measured (2026-12-21): 46.6 ms, σ 0.067 N/m, 6.4 × the parameter: this
 # thin wetting layer is stiffer than its surface tension; 6 mm deep, 1.0 ×.
+# Walls at half the spacing (`sph.boundary_spacing=0.0005`): 3.2 ×; at
+# h = 2.5 spacings 1.58 × on these walls, 1.04 × on those (docs/rosensweig.md).
 # 1,350 particles at 1 mm spacing; 4 s a run on 2 cores.
 clock: { dt: 0.001, duration: 0.7, seed: 1 }   # s
 

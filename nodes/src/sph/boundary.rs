@@ -17,11 +17,14 @@ pub enum Container {
         open_top: bool,
     },
     /// Round dish: a floor disk at `center.z` of `radius`, and a wall of
-    /// `height` around it; open top.
+    /// `height` around it; open top. A `beach` (width, rise), m, makes the
+    /// floor's outer ring rise linearly to the wall, so that a layer thins
+    /// out towards the rim (no rise: (0, 0), a flat floor).
     Dish {
         center: DVec3,
         radius: f64,
         height: f64,
+        beach: (f64, f64),
     },
 }
 
@@ -39,11 +42,18 @@ impl std::fmt::Display for Container {
                 center,
                 radius,
                 height,
-            } => write!(
-                f,
-                "dish at {} m, radius {radius} m, wall {height} m",
-                center.as_vec3()
-            ),
+                beach,
+            } => {
+                write!(
+                    f,
+                    "dish at {} m, radius {radius} m, wall {height} m",
+                    center.as_vec3()
+                )?;
+                if beach.0 > 0.0 {
+                    write!(f, ", beach {} m wide rising {} m", beach.0, beach.1)?;
+                }
+                Ok(())
+            }
         }
     }
 }
@@ -73,6 +83,12 @@ impl Container {
             ParamSpec::float("height", "m", 0.02, "dish: wall height above the floor")
                 .positive()
                 .constant(),
+            ParamSpec::float("beach_width", "m", 0.0, "dish: width of the floor's outer ring that rises linearly to the wall (a beach, as Rosensweig experiments use so the layer thins out instead of meeting a wall); 0: a flat floor")
+                .min(0.0)
+                .constant(),
+            ParamSpec::float("beach_height", "m", 0.0, "dish: how far the beach rises, from the flat floor to the wall")
+                .min(0.0)
+                .constant(),
         ]
     }
 
@@ -93,12 +109,46 @@ impl Container {
                     open_top: p.bool("open_top"),
                 }
             }
-            _ => Container::Dish {
-                center: p.vec3("center"),
-                radius: p.f64("radius"),
-                height: p.f64("height"),
-            },
+            _ => {
+                let (radius, height) = (p.f64("radius"), p.f64("height"));
+                let beach = (p.f64("beach_width"), p.f64("beach_height"));
+                if (beach.0 > 0.0) != (beach.1 > 0.0) {
+                    return Err(NodeError::param(
+                        "container.beach_height",
+                        "a beach needs both `beach_width` and `beach_height` above 0 (or both 0: a flat floor)",
+                    ));
+                }
+                if beach.0 >= radius || beach.1 >= height {
+                    return Err(NodeError::param(
+                        "container.beach_width",
+                        format!(
+                            "the beach ({} m wide, rising {} m) must be narrower than the radius ({radius} m) and lower than the wall ({height} m)",
+                            beach.0, beach.1
+                        ),
+                    ));
+                }
+                Container::Dish {
+                    center: p.vec3("center"),
+                    radius,
+                    height,
+                    beach,
+                }
+            }
         })
+    }
+
+    /// The dish floor's height above `center.z` at distance `r` from the
+    /// axis, m: 0 inside the beach, rising linearly across it, the full
+    /// rise at and beyond the wall. 0 for a box.
+    pub fn floor_rise(&self, r: f64) -> f64 {
+        match *self {
+            Container::Dish {
+                radius,
+                beach: (w, h),
+                ..
+            } if w > 0.0 => h * ((r - (radius - w)) / w).clamp(0.0, 1.0),
+            _ => 0.0,
+        }
     }
 
     /// Bounding box of the fluid space, m (the dish's open top ends at its rim).
@@ -109,6 +159,7 @@ impl Container {
                 center,
                 radius,
                 height,
+                ..
             } => (
                 center - DVec3::new(radius, radius, 0.0),
                 center + DVec3::new(radius, radius, height),
@@ -131,7 +182,8 @@ impl Container {
             }
             Container::Dish { center, radius, .. } => {
                 let d = x - center;
-                d.z >= 0.0 && d.x * d.x + d.y * d.y <= radius * radius
+                let r2 = d.x * d.x + d.y * d.y;
+                r2 <= radius * radius && d.z >= self.floor_rise(r2.sqrt())
             }
         }
     }
@@ -167,12 +219,34 @@ impl Container {
                 center,
                 radius,
                 height,
+                beach: (w, h),
             } => {
                 let c = center.as_vec3();
                 if x.z < c.z + band {
                     x.z = c.z + band;
                     v.z = v.z.max(0.0);
                     hit = true;
+                }
+                // The beach: the plane of its slope, normal n (up and inward).
+                if w > 0.0 {
+                    let d = Vec3::new(x.x - c.x, x.y - c.y, 0.0);
+                    let r = d.length();
+                    let r0 = (radius - w) as f32;
+                    if r > r0 && r > 0.0 {
+                        let (w, h) = (w as f32, h as f32);
+                        let len = (w * w + h * h).sqrt();
+                        let n = Vec3::new(-d.x / r * h / len, -d.y / r * h / len, w / len);
+                        let zs = c.z + h * ((r - r0) / w).min(1.0);
+                        let dist = (x.z - zs) * w / len;
+                        if dist < band && r < radius as f32 {
+                            *x += n * (band - dist);
+                            let vn = v.dot(n);
+                            if vn < 0.0 {
+                                *v -= n * vn;
+                            }
+                            hit = true;
+                        }
+                    }
                 }
                 let d = Vec3::new(x.x - c.x, x.y - c.y, 0.0);
                 let r = d.length();
@@ -237,31 +311,36 @@ impl Container {
                 center,
                 radius,
                 height,
+                beach,
             } => {
                 // Floor: square-lattice disks below the floor plane, reaching
-                // under the wall.
+                // under the wall; under a beach each column is raised by the
+                // floor's rise there.
                 let rmax = radius + gap + layers as f64 * s;
                 let m = (rmax / s).ceil() as i64;
                 for k in 0..l {
-                    let z = center.z - gap - (k as f64 + 0.5) * s;
                     for j in -m..m {
                         for i in -m..m {
                             let x = (i as f64 + 0.5) * s;
                             let y = (j as f64 + 0.5) * s;
+                            let rise = self.floor_rise((x * x + y * y).sqrt());
+                            let z = center.z + rise - gap - (k as f64 + 0.5) * s;
                             if x * x + y * y <= rmax * rmax {
                                 out.push(DVec3::new(center.x + x, center.y + y, z).as_vec3());
                             }
                         }
                     }
                 }
-                // Wall: rings of circumferential spacing ≈ s.
-                let nz = (height / s).round().max(1.0) as i64;
-                let dz = height / nz as f64;
+                // Wall: rings of circumferential spacing ≈ s, above the
+                // beach's top (below it the floor's columns are the solid).
+                let base = center.z + beach.1;
+                let nz = ((height - beach.1) / s).round().max(1.0) as i64;
+                let dz = (height - beach.1) / nz as f64;
                 for k in 0..l {
                     let r = radius + gap + (k as f64 + 0.5) * s;
                     let nring = ((2.0 * std::f64::consts::PI * r / s).round() as i64).max(8);
                     for j in 0..nz {
-                        let z = center.z + (j as f64 + 0.5) * dz;
+                        let z = base + (j as f64 + 0.5) * dz;
                         // Stagger alternate rings so the wall has no straight seams.
                         let off = if (j + k) % 2 == 0 { 0.0 } else { 0.5 };
                         for i in 0..nring {
@@ -375,12 +454,58 @@ mod tests {
         assert!((zmax(0.0) + 0.00025).abs() < 1e-7 && (zmax(0.0001) + 0.00035).abs() < 1e-7);
     }
 
+    /// A beach 10 mm wide rising 3 mm at the rim of a 50 mm dish: its slope
+    /// is the floor there (contains, collide), and its boundary particles
+    /// lie under it.
+    #[test]
+    fn a_beach_raises_the_floor_towards_the_wall() {
+        let c = Container::Dish {
+            center: DVec3::ZERO,
+            radius: 0.05,
+            height: 0.02,
+            beach: (0.01, 0.003),
+        };
+        assert_eq!(c.floor_rise(0.03), 0.0);
+        assert!((c.floor_rise(0.045) - 0.0015).abs() < 1e-12);
+        assert_eq!(c.floor_rise(0.06), 0.003);
+        assert!(c.contains(Vec3::new(0.045, 0.0, 0.0016)));
+        assert!(!c.contains(Vec3::new(0.045, 0.0, 0.0014)));
+        assert!(c.contains(Vec3::new(0.03, 0.0, 0.0001)));
+        // A particle sinking into the slope is put back on it, band off the
+        // plane, its velocity into the plane removed.
+        let (band, len) = (0.0005f32, (0.01f32 * 0.01 + 0.003 * 0.003).sqrt());
+        let mut x = Vec3::new(0.045, 0.0, 0.001);
+        let mut v = Vec3::new(0.0, 0.0, -1.0);
+        assert!(c.collide(&mut x, &mut v, band));
+        let zs = 0.003 * (x.x - 0.04) / 0.01;
+        assert!(((x.z - zs) * 0.01 / len - band).abs() < 1e-6, "{x}");
+        let n = Vec3::new(-0.003 / len, 0.0, 0.01 / len);
+        assert!(v.dot(n).abs() < 1e-6 && v.z < 0.0, "{v}");
+        // Nothing sampled inside; the slope's first layer half a spacing
+        // (vertically) under it.
+        let b = c.sample(0.001, 2, 0.0);
+        assert!(b.iter().all(|p| !c.contains(*p)));
+        // The column at (x, 0.5 mm).
+        let under = |x: f32| {
+            let top = b
+                .iter()
+                .filter(|p| (p.x - x).abs() < 1e-4 && (p.y - 0.0005).abs() < 1e-4)
+                .map(|p| p.z)
+                .fold(f32::MIN, f32::max);
+            let r = (x as f64).hypot(0.0005);
+            top as f64 - (c.floor_rise(r) - 0.0005)
+        };
+        assert!(c.floor_rise(0.0455f64.hypot(0.0005)) > 0.0015);
+        assert!(under(0.0455).abs() < 1e-6 && under(0.0205).abs() < 1e-6);
+    }
+
     #[test]
     fn dish_contains_and_projects() {
         let c = Container::Dish {
             center: DVec3::ZERO,
             radius: 0.05,
             height: 0.02,
+            beach: (0.0, 0.0),
         };
         assert!(c.contains(Vec3::new(0.0, 0.0, 0.01)));
         assert!(!c.contains(Vec3::new(0.06, 0.0, 0.01)));

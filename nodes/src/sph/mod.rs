@@ -80,6 +80,11 @@ fn fluid_specs() -> Vec<ParamSpec> {
         "initial fluid: a shape filled at `spacing`, or `input`: the `particles` input at step 0",
     )
     .constant();
+    specs.push(ParamSpec::bool(
+        "clip",
+        false,
+        "drop the shape's particles that the container does not hold (a layer poured into a dish with a beach); off: such a particle is an error",
+    ));
     specs.push(ParamSpec::structure(
         "wave",
         wave::param_specs(),
@@ -283,7 +288,10 @@ impl SphNode {
                 (lo, hi),
                 "fluid",
             )?;
-            let x = shape.fill(spacing);
+            let mut x = shape.fill(spacing);
+            if fluid.bool("clip") {
+                x.retain(|q| container.contains(*q));
+            }
             if x.is_empty() {
                 return Err(NodeError::param(
                     "fluid",

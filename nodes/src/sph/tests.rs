@@ -260,6 +260,21 @@ fn invalid_parameters_are_refused_before_the_first_step() {
         "container: {kind: dish, radius: 0.05, height: 0.02}\nfluid: {shape: cylinder, radius: 0.08, height: 0.01}\nspacing: 0.005",
     );
     assert!(e.contains("outside"), "{e}");
+    // A beach: both of its figures or neither, inside the dish; a layer
+    // poured over it is an error unless clipped.
+    let beach = "container: {kind: dish, radius: 0.05, height: 0.02, beach_width: 0.01, beach_height: 0.003}\nspacing: 0.005\nfluid: {shape: cylinder, radius: 0.05, height: 0.005";
+    let e = build_err(&format!("{beach}}}"));
+    assert!(e.contains("outside"), "{e}");
+    assert!(SphNode::build(&params(&format!("{beach}, clip: true}}"))).is_ok());
+    let e = build_err("container: {kind: dish, radius: 0.05, height: 0.02, beach_width: 0.01}");
+    assert!(e.contains("beach_height") && e.contains("both"), "{e}");
+    let e = build_err(
+        "container: {kind: dish, radius: 0.05, height: 0.02, beach_width: 0.06, beach_height: 0.003}",
+    );
+    assert!(
+        e.contains("beach_width") && e.contains("narrower than the radius"),
+        "{e}"
+    );
     let e = build_err("container: {kind: box, min: [0, 0, 0], max: [1, -1, 1]}");
     assert!(e.contains("container") && e.contains("max"), "{e}");
     let e = build_err("spacing: 0.01\nsupport_radius: 0.001");

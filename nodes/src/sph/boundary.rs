@@ -232,7 +232,7 @@ impl Container {
                     let d = Vec3::new(x.x - c.x, x.y - c.y, 0.0);
                     let r = d.length();
                     let r0 = (radius - w) as f32;
-                    if r > r0 && r > 0.0 {
+                    if r > r0 {
                         let (w, h) = (w as f32, h as f32);
                         let len = (w * w + h * h).sqrt();
                         let n = Vec3::new(-d.x / r * h / len, -d.y / r * h / len, w / len);

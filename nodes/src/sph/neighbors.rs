@@ -424,7 +424,9 @@ pub struct Local {
     /// Number of fluid neighbours.
     pub count: u32,
     /// Number of fluid neighbours plus the boundary neighbours counted in
-    /// fluid particles' volumes (see [`BoundarySet::count_weight`]).
+    /// fluid particles' volumes (ψ_b / V each: 1 for walls at the fluid's
+    /// spacing, 1/8 at half of it, so a full neighbourhood counts the same
+    /// at any wall spacing).
     pub count_all: u32,
 }
 
@@ -469,11 +471,6 @@ pub struct BoundarySet {
     pub cells: CellIndex,
     /// Volume ψ_b of each boundary particle, m³.
     pub volume: f32,
-    /// What one boundary neighbour counts in `Local::count_all`: ψ_b over
-    /// the fluid particle's volume (1 for walls at the fluid's spacing, 1/8
-    /// at half of it), so that a full neighbourhood has the same count at
-    /// any wall spacing.
-    pub count_weight: f32,
 }
 
 impl BoundarySet {
@@ -489,13 +486,12 @@ impl BoundarySet {
             soa,
             cells,
             volume,
-            count_weight: 1.0,
         }
     }
 }
 
-/// `n` boundary neighbours in fluid particles, at `weight` each (see
-/// `BoundarySet::count_weight`).
+/// `n` boundary neighbours in fluid particles, at `weight` = ψ_b / V each
+/// (see `Local::count_all`).
 #[inline(always)]
 fn wall_count(n: usize, weight: f32) -> u32 {
     (n as f32 * weight).round() as u32
@@ -693,7 +689,7 @@ unsafe fn finish_sums<L: Lanes>(
     cw: simd::SplineConsts,
     ch: &mut Chunk,
     warm: Option<(&[f32], f32)>,
-    count_weight: f32,
+    wall_weight: f32,
 ) -> Sums {
     // SAFETY: as the caller promises.
     unsafe {
@@ -722,7 +718,7 @@ unsafe fn finish_sums<L: Lanes>(
             sq,
             m as u32,
             gb,
-            wall_count(mb, count_weight),
+            wall_count(mb, wall_weight),
             pw,
         )
     }
@@ -789,6 +785,7 @@ pub fn build_lists(
         boundary,
         kernel,
         volume,
+        wall_weight: boundary.volume / volume,
         h2,
         cf,
         cw,
@@ -822,6 +819,8 @@ struct BuildCx<'a> {
     boundary: &'a BoundarySet,
     kernel: &'a CubicSpline,
     volume: f32,
+    /// What a boundary neighbour counts in `Local::count_all`, ψ_b / V.
+    wall_weight: f32,
     h2: f32,
     cf: simd::SplineConsts,
     cw: simd::SplineConsts,
@@ -963,6 +962,7 @@ fn build_chunk<L: Lanes>(
         boundary,
         kernel,
         volume,
+        wall_weight,
         h2,
         cf,
         cw,
@@ -1058,7 +1058,7 @@ fn build_chunk<L: Lanes>(
                             cw,
                             ch,
                             warm,
-                            boundary.count_weight,
+                            wall_weight,
                         )
                     };
                     record::<L>(j, sums, ch, out, vout.as_deref_mut(), kw, dt);
@@ -1118,7 +1118,7 @@ fn build_chunk<L: Lanes>(
                 sq,
                 c as u32,
                 gb,
-                wall_count(m, boundary.count_weight),
+                wall_count(m, wall_weight),
                 Some(pw),
             );
             record::<L>(i, sums, ch, out, vout.as_deref_mut(), kw, dt);
@@ -1267,6 +1267,48 @@ mod tests {
             warm,
         );
         (xs, chunks, local, boundary)
+    }
+
+    /// A wall neighbour counts in `count_all` by its volume over the fluid
+    /// particle's: over walls at half the fluid's spacing (8 × the particles,
+    /// an eighth of the volume each) a fluid particle's count is about what
+    /// it is over walls at the fluid's spacing.
+    #[test]
+    fn wall_neighbours_count_by_volume() {
+        let (h, s) = (0.05f32, 0.025f32);
+        let lattice = |d: f32, z0: f32, z1: f32| {
+            let n = (0.2 / d) as i32;
+            let mut p = vec![];
+            for k in 0..((z1 - z0) / d).round() as i32 {
+                for j in 0..n {
+                    for i in 0..n {
+                        let c = |a: i32| 0.4 + (a as f32 + 0.5) * d;
+                        p.push(Vec3::new(c(i), c(j), z0 + (k as f32 + 0.5) * d));
+                    }
+                }
+            }
+            p
+        };
+        let fluid = lattice(s, 0.5, 0.5 + 2.0 * h);
+        // The fluid particle nearest the middle of the bottom layer.
+        let probe = Vec3::new(0.4 + 4.5 * s, 0.4 + 4.5 * s, 0.5 + 0.5 * s);
+        let walls = |d: f32| {
+            let (xs, _, local, _) = built(&fluid, lattice(d, 0.5 - h - d, 0.5), d * d * d, h);
+            let i = xs
+                .iter()
+                .position(|p| (*p - probe).length() < 1e-6)
+                .unwrap();
+            (local[i].count, local[i].count_all)
+        };
+        let (coarse, fine) = (walls(s), walls(0.5 * s));
+        assert_eq!(coarse.0, fine.0);
+        let (wc, wf) = (coarse.1 - coarse.0, fine.1 - fine.0);
+        // 9 and 11 at h = 2 spacings (the coarse lattice's sums are not the
+        // continuum's); counted by number, the finer walls would give 8 ×.
+        assert!(
+            wc > 0 && (wf as f32 - wc as f32).abs() <= 0.25 * wc as f32,
+            "walls count {wc} at the spacing, {wf} at half"
+        );
     }
 
     #[test]
@@ -1536,9 +1578,11 @@ mod tests {
                 assert_eq!(got, want, "particle {i}");
                 assert_eq!(local[i].count as usize, want.len());
                 let walls = near(&boundary.x, i).len();
+                // Each counted at its volume over the fluid particle's.
+                let weighted = (walls as f32 * (boundary.volume / volume)).round();
                 assert_eq!(
                     local[i].count_all - local[i].count,
-                    walls as u32,
+                    weighted as u32,
                     "particle {i}"
                 );
                 walls_seen += walls;

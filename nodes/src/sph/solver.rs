@@ -217,8 +217,7 @@ impl Solver {
         let blayers = (settings.support / bs).ceil().max(1.0) as usize;
         let bvolume = lattice_volume(bs, &kernel);
         let walls = container.sample(bs, blayers, gap);
-        let mut boundary = BoundarySet::new(&grid, walls, bvolume as f32);
-        boundary.count_weight = (bvolume / volume) as f32;
+        let boundary = BoundarySet::new(&grid, walls, bvolume as f32);
         let n = x.len();
         Ok(Solver {
             settings,

@@ -17,23 +17,24 @@ pub enum Isa {
     Avx512,
 }
 
-/// The widest instruction set this CPU runs (detected once), or a narrower
-/// one the environment variable `FERROFLOW_ISA` asks for (`scalar`,
-/// `avx2`, `avx512`; to test the narrower loops on a wider CPU:
-/// `FERROFLOW_ISA=avx2 cargo test --release -p ferroflow-nodes`).
-/// `FERROFLOW_SPH_SCALAR` (any value; the older switch) means `scalar`.
-/// A request the CPU cannot run, or an unknown name, falls back to the
-/// detected set with a warning on stderr.
+/// The instruction set the loops run with (chosen once): [`preferred`],
+/// or another one the environment variable `FERROFLOW_ISA` asks for
+/// (`scalar`, `avx2`, `avx512`) if the CPU runs it; to test the other loops
+/// on a wider CPU: `FERROFLOW_ISA=avx2 cargo test --release -p
+/// ferroflow-nodes`. `FERROFLOW_SPH_SCALAR` (any value; the older switch)
+/// means `scalar`. A request the CPU cannot run, or an unknown name, falls
+/// back to [`preferred`] with a warning on stderr.
 pub fn isa() -> Isa {
     static ON: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
     *ON.get_or_init(|| {
         let best = detected();
+        let default = preferred();
         let asked = if std::env::var_os("FERROFLOW_SPH_SCALAR").is_some() {
             Some("scalar".to_string())
         } else {
             std::env::var("FERROFLOW_ISA").ok()
         };
-        let Some(asked) = asked else { return best };
+        let Some(asked) = asked else { return default };
         let want = match asked.trim().to_ascii_lowercase().as_str() {
             "scalar" => Some(Isa::Scalar),
             "avx2" => Some(Isa::Avx2),
@@ -45,12 +46,54 @@ pub fn isa() -> Isa {
             _ => {
                 eprintln!(
                     "warning: FERROFLOW_ISA={asked:?}: expected scalar, avx2 or avx512 \
-                     that this CPU runs (it runs up to {best:?}); using {best:?}"
+                     that this CPU runs (it runs up to {best:?}); using {default:?}"
                 );
-                best
+                default
             }
         }
     })
+}
+
+/// The loops that run fastest on this CPU: the widest set it runs, except
+/// AVX2 on AMD family 19h (Zen 4, the only one of that family with
+/// AVX-512). Zen 4 executes a 512-bit operation as two 256-bit halves, so
+/// the AVX-512 loops do the AVX2 loops' arithmetic at the same rate, and
+/// its 16-lane gathers (the SPH's velocity and pressure passes) are slower
+/// than the AVX2 loops' row loads. Measured on a 2-core Zen 4 EPYC
+/// (2026-12-21, alternated): `sph/dam_break` 12.7 / 15.8 ms a step with
+/// AVX2 against 18.4 / 20.1 with AVX-512, the SPH of the coupled
+/// `pipeline/ferrofluid` 26–29 against 36–38 ms, its magnetization 72–77 ms
+/// either way.
+pub fn preferred() -> Isa {
+    let best = detected();
+    if best == Isa::Avx512 && amd_family() == Some(0x19) {
+        return Isa::Avx2;
+    }
+    best
+}
+
+/// The CPU family of an AMD processor (CPUID leaf 1: base family plus
+/// extended family), `None` for other vendors and architectures.
+fn amd_family() -> Option<u32> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::__cpuid;
+        // CPUID exists on every x86-64 CPU (a safe intrinsic there).
+        let vendor = __cpuid(0);
+        let amd = vendor.ebx == u32::from_le_bytes(*b"Auth")
+            && vendor.edx == u32::from_le_bytes(*b"enti")
+            && vendor.ecx == u32::from_le_bytes(*b"cAMD");
+        if !amd {
+            return None;
+        }
+        // Leaf 1 exists on every x86-64 CPU.
+        let eax = __cpuid(1).eax;
+        let base = (eax >> 8) & 0xf;
+        let extended = (eax >> 20) & 0xff;
+        Some(if base == 0xf { base + extended } else { base })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    None
 }
 
 /// The widest instruction set of this CPU, whatever [`isa`] was asked for.

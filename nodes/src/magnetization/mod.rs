@@ -42,7 +42,14 @@ struct MagnetizationNode {
     sum: Option<DipoleSum>,
     /// The cheaper sum of the solve's CG products (`inner_theta`), kept likewise.
     inner: Option<DipoleSum>,
+    /// Wall time over the run, s, by phase (see [`PHASES`]).
+    phase_s: [f64; 4],
 }
+
+/// Names of the node's phases in `summary.json`: building or moving the
+/// trees, the accurate evaluations (each Newton step's residual), the
+/// solve's CG products, and the rest (law, warm start, outputs).
+const PHASES: [&str; 4] = ["trees", "field", "products", "other"];
 
 /// Keeps the sum in `slot`, moved to `positions`, while it was built for
 /// these particles with this smoothing, method and M2L cap and none has moved
@@ -147,6 +154,7 @@ pub fn sum_sources<'a>(
 
 impl Node for MagnetizationNode {
     fn process(&mut self, ctx: &mut ProcessContext<'_>) -> Result<(), NodeError> {
+        let start = std::time::Instant::now();
         let particles = ctx.particles("particles").ok_or_else(|| NodeError::Input {
             port: "particles".into(),
             message: "no particles yet".into(),
@@ -183,6 +191,7 @@ impl Node for MagnetizationNode {
         let rebuild_at = (p.f64("rebuild_distance") * volume.cbrt()) as f32;
         let method = method_from(p);
         let positions = &particles.positions;
+        let trees = std::time::Instant::now();
         let rebuilt = keep_or_build(
             &mut self.sum,
             positions,
@@ -207,6 +216,7 @@ impl Node for MagnetizationNode {
             }
             None => self.inner = None,
         }
+        let trees_s = trees.elapsed().as_secs_f64();
         let sum = self.sum.as_mut().expect("built above");
         let last_m = self.warm.clone();
         if self.older.len() == n && self.warm.len() == n {
@@ -276,7 +286,21 @@ impl Node for MagnetizationNode {
             },
         );
         ctx.emit_arc("metrics", Arc::new(metrics.into()));
+        let total = start.elapsed().as_secs_f64();
+        let solve = [trees_s, rep.field_s, rep.products_s];
+        for (acc, s) in self.phase_s.iter_mut().zip(solve) {
+            *acc += s;
+        }
+        self.phase_s[3] += total - solve.iter().sum::<f64>();
         Ok(())
+    }
+
+    fn phase_seconds(&self) -> Vec<(String, f64)> {
+        PHASES
+            .iter()
+            .zip(self.phase_s)
+            .map(|(name, s)| (name.to_string(), s))
+            .collect()
     }
 }
 
@@ -316,6 +340,7 @@ pub fn register(r: &mut Registry) {
             older: Vec::new(),
             sum: None,
             inner: None,
+            phase_s: [0.0; 4],
         }))
     });
 }

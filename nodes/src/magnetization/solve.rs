@@ -93,6 +93,10 @@ pub struct SolveReport {
     pub residual: f64,
     /// Whether the tolerance was reached.
     pub converged: bool,
+    /// Wall time of the evaluations with the accurate sum, s.
+    pub field_s: f64,
+    /// Wall time of the CG products (with `inner` where given), s.
+    pub products_s: f64,
 }
 
 const CHUNK: usize = 4096;
@@ -279,7 +283,9 @@ pub fn solve(
     let mut f = vec![Vec3::ZERO; n];
     let mut inv = vec![Inverse::default(); n];
     // H(M) for the current M: one evaluation.
+    let clock = std::time::Instant::now();
     total_field(sum, v, h0, m, &mut tmp, h);
+    rep.field_s += clock.elapsed().as_secs_f64();
     rep.evaluations += 1;
     let residual = |m: &[Vec3], h: &[Vec3], inv: &mut [Inverse], f: &mut [Vec3]| {
         inv.par_iter_mut()
@@ -318,7 +324,9 @@ pub fn solve(
                 Some(cheap) => cheap,
                 None => &mut *sum,
             };
+            let clock = std::time::Instant::now();
             apply(op, v, &inv, &p, &mut tmp, &mut ax);
+            rep.products_s += clock.elapsed().as_secs_f64();
             rep.evaluations += 1;
             let pap = psum(n, |i| p[i].dot(ax[i]) as f64);
             if !(pap > 0.0) {

@@ -188,10 +188,14 @@ impl Law {
                 }
                 let y = (len / ms).min(1.0 - 1e-9);
                 // L(ξ) = y: Cohen's approximant (within 5 %), then Newton (L is
-                // increasing, concave for ξ > 0), until the step is below 1e-10 ξ
-                // (2–3 steps; the slope of the last one is the tangent's).
+                // increasing, concave for ξ > 0). Newton's error after a step is
+                // about the step squared (relative to ξ, the curvature of L is
+                // of order one), so a step below 1e-5 ξ leaves ~1e-10 ξ, far
+                // below f32 rounding: stopping there saves the step that only
+                // confirmed it (3 exponentials instead of 4 on the coupled
+                // bench's fluid). The slope of the last step is the tangent's.
                 let mut xi = y * (3.0 - y * y) / (1.0 - y * y);
-                let mut slope = langevin_slope(xi);
+                let mut slope = 0.0;
                 for _ in 0..6 {
                     let (l, d) = langevin_and_slope(xi);
                     slope = d;
@@ -200,9 +204,12 @@ impl Law {
                     }
                     let step = (l - y) / d;
                     xi -= step;
-                    if step.abs() <= 1e-10 * xi {
+                    if step.abs() <= 1e-5 * xi {
                         break;
                     }
+                }
+                if !(slope > 0.0) {
+                    slope = langevin_slope(xi);
                 }
                 let h_len = xi * ms / (3.0 * chi0);
                 let chi_s = len / h_len;
@@ -442,6 +449,36 @@ mod tests {
             let (lw, dw) = (langevin(xi), langevin_slope(xi));
             assert!((l - lw).abs() <= 1e-12 * lw, "ξ {xi}: L {l} vs {lw}");
             assert!((d - dw).abs() <= 1e-9 * dw, "ξ {xi}: L' {d} vs {dw}");
+        }
+    }
+
+    /// The inverse's Newton iterations stop early (step below 1e-5 ξ): the
+    /// field must still be the law's inverse to f32 rounding, against a
+    /// bisection on L in f64, from the linear range to near saturation.
+    #[test]
+    fn inverse_law_is_exact_to_single_precision() {
+        let (chi0, ms) = (1.5, 30e3);
+        let law = Law::Langevin { chi0, ms };
+        for k in 1..200 {
+            let y = k as f64 / 200.0;
+            let m = Vec3::new(0.0, 0.0, (y * ms) as f32);
+            let yf = m.z as f64 / ms;
+            let (mut lo, mut hi) = (0.0f64, 1e4f64);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if langevin(mid) < yf {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
+            }
+            let want = 0.5 * (lo + hi) * ms / (3.0 * chi0);
+            let got = law.inverse(m).h.z as f64;
+            let e = (got - want).abs() / want;
+            assert!(
+                e < 3e-7,
+                "M/Ms {yf}: H {got} against {want} (relative {e:e})"
+            );
         }
     }
 

@@ -2,6 +2,7 @@
 
 use ferroflow_engine::node::Registry;
 
+pub mod coils;
 pub mod export;
 pub mod force;
 pub mod isa;
@@ -28,6 +29,7 @@ pub fn register_all(r: &mut Registry) {
     lattice::register(r);
     sph::register(r);
     magnets::register(r);
+    coils::register(r);
     magnetization::register(r);
     force::register(r);
     render::register(r);

@@ -87,11 +87,42 @@ fn moment_at(m: &ParamSet, form: MomentForm, t: f64) -> DVec3 {
     }
 }
 
-fn particles_of<'a>(ctx: &'a ProcessContext<'_>) -> Result<&'a Particles, NodeError> {
+/// The particles a field source evaluates its field at.
+pub(crate) fn particles_of<'a>(ctx: &'a ProcessContext<'_>) -> Result<&'a Particles, NodeError> {
     ctx.particles("particles").ok_or_else(|| NodeError::Input {
         port: "particles".into(),
         message: "no particles yet".into(),
     })
+}
+
+/// A field source's ports: `particles` in, `h0` (`h0`: what the field is)
+/// and `magnets` (`magnets`: what the sources are) out.
+pub(crate) fn source_ports(info: NodeTypeInfo, h0: &str, magnets: &str) -> NodeTypeInfo {
+    info.input(PortSpec::new(
+        "particles",
+        StreamType::Particles,
+        "where to evaluate the field",
+    ))
+    .output(PortSpec::new("h0", StreamType::VectorField, h0).unit("A/m"))
+    .output(PortSpec::new("magnets", StreamType::Magnets, magnets))
+}
+
+/// Emits a source's field `values` at the particles `positions` and its description.
+pub(crate) fn emit_sources(
+    ctx: &mut ProcessContext<'_>,
+    positions: Vec<Vec3>,
+    values: Vec<Vec3>,
+    sources: Vec<FieldSource>,
+) {
+    ctx.emit(
+        "h0",
+        VectorField {
+            name: "h0".into(),
+            positions,
+            values,
+        },
+    );
+    ctx.emit("magnets", Magnets { sources });
 }
 
 impl Node for DipoleMagnets {
@@ -115,15 +146,7 @@ impl Node for DipoleMagnets {
         let particles = particles_of(ctx)?;
         let values = field_of_dipoles(&sources, &particles.positions, core);
         let positions = particles.positions.clone();
-        ctx.emit(
-            "h0",
-            VectorField {
-                name: "h0".into(),
-                positions,
-                values,
-            },
-        );
-        ctx.emit("magnets", Magnets { sources });
+        emit_sources(ctx, positions, values, sources);
         Ok(())
     }
 }
@@ -153,28 +176,16 @@ impl Node for UniformField {
         let particles = particles_of(ctx)?;
         let n = particles.len();
         let positions = particles.positions.clone();
-        ctx.emit(
-            "h0",
-            VectorField {
-                name: "h0".into(),
-                positions,
-                values: vec![field; n],
-            },
-        );
-        ctx.emit(
-            "magnets",
-            Magnets {
-                sources: vec![FieldSource {
-                    kind: SourceKind::Uniform,
-                    label: "uniform".into(),
-                    position: center,
-                    moment: Vec3::ZERO,
-                    field,
-                    length: 0.0,
-                    radius: 0.0,
-                }],
-            },
-        );
+        let source = FieldSource {
+            kind: SourceKind::Uniform,
+            label: "uniform".into(),
+            position: center,
+            moment: Vec3::ZERO,
+            field,
+            length: 0.0,
+            radius: 0.0,
+        };
+        emit_sources(ctx, positions, vec![field; n], vec![source]);
         Ok(())
     }
 }
@@ -184,12 +195,28 @@ pub fn register(r: &mut Registry) {
     let info = NodeTypeInfo::new(
         "dipole_magnets",
         "Bar magnets as point dipoles (Eq. 3–4): moment in A·m² or pole charge q_m (Wb) and pole vector d, m = q_m d/μ0; every value keyframeable.",
+    );
+    let info = source_ports(
+        info,
+        "the magnets' field H at each particle",
+        "the magnets (position, moment, size)",
     )
-    .input(PortSpec::new("particles", StreamType::Particles, "where to evaluate the field"))
-    .output(PortSpec::new("h0", StreamType::VectorField, "the magnets' field H at each particle").unit("A/m"))
-    .output(PortSpec::new("magnets", StreamType::Magnets, "the magnets (position, moment, size)"))
-    .param(ParamSpec::list("magnets", ParamType::Struct { fields: magnet_fields() }, "the magnets; their fields add"))
-    .param(ParamSpec::float("core_radius", "m", 1e-3, "within this distance of a dipole its field is smoothed to stay finite; exact beyond").positive());
+    .param(ParamSpec::list(
+        "magnets",
+        ParamType::Struct {
+            fields: magnet_fields(),
+        },
+        "the magnets; their fields add",
+    ))
+    .param(
+        ParamSpec::float(
+            "core_radius",
+            "m",
+            1e-3,
+            "within this distance of a dipole its field is smoothed to stay finite; exact beyond",
+        )
+        .positive(),
+    );
     r.register_fn(info, |p, ctx| {
         let mut forms = Vec::new();
         for (i, item) in p.list("magnets").iter().enumerate() {
@@ -228,18 +255,12 @@ pub fn register(r: &mut Registry) {
     let info = NodeTypeInfo::new(
         "uniform_field",
         "A uniform field H0 (the field inside Helmholtz coils), keyframeable.",
-    )
-    .input(PortSpec::new(
-        "particles",
-        StreamType::Particles,
-        "where to evaluate the field",
-    ))
-    .output(PortSpec::new("h0", StreamType::VectorField, "the field at each particle").unit("A/m"))
-    .output(PortSpec::new(
-        "magnets",
-        StreamType::Magnets,
+    );
+    let info = source_ports(
+        info,
+        "the field at each particle",
         "the source, as a uniform field",
-    ))
+    )
     .param(ParamSpec::vec3(
         "field",
         "A/m",

@@ -82,7 +82,8 @@ pub(crate) fn scene_text(
         );
     }
     for src in magnets.map(|m| m.sources.as_slice()).unwrap_or_default() {
-        if src.kind == SourceKind::Uniform {
+        // Uniform fields and coils are apparatus around the scene: not drawn.
+        if src.kind != SourceKind::Dipole {
             continue;
         }
         let r = if src.radius > 0.0 {

@@ -124,10 +124,12 @@ impl Geometry {
         self.band(c, z, (0.0, -w), (r + w, -w), |_| -z, m); // outer bottom
     }
 
-    /// A cylinder for each dipole or coil, its north face (towards the moment) red.
+    /// A cylinder for each dipole, its north face (towards the moment) red.
+    /// Uniform fields and coils are apparatus around the scene (a coil is as
+    /// wide as the dish or wider): not drawn.
     fn add_magnets(&mut self, magnets: &Magnets, default: (f32, f32)) {
         for s in &magnets.sources {
-            if s.kind == SourceKind::Uniform {
+            if s.kind != SourceKind::Dipole {
                 continue;
             }
             let radius = if s.radius > 0.0 { s.radius } else { default.0 };

@@ -65,7 +65,7 @@ pub fn info() -> NodeTypeInfo {
     .input(PortSpec::optional("h0", StreamType::VectorField, "the applied field at each particle (a field source's h0)").unit("A/m"))
     .input(PortSpec::optional("h", StreamType::VectorField, "total field H at each particle").unit("A/m"))
     .input(PortSpec::optional("m", StreamType::VectorField, "magnetization M at each particle").unit("A/m"))
-    .output(PortSpec::new("metrics", StreamType::Metrics, "applied_field, applied_over_critical (A/m; ratio; with h0), h_center (with h), m_center, m_over_mc (A/m, mean z components inside the disk; with m), mean_height, rms_height (m), rms_over_spacing, wavelength (m, the spectrum's peak), wavelength_over_lambda_c, peaks, psi6, peak_distance (m, median nearest-peak distance), peak_distance_over_lattice (against 2λ_c/√3); an undefined figure (no peaks) is 0"))
+    .output(PortSpec::new("metrics", StreamType::Metrics, "applied_field, applied_over_critical (A/m, mean z component of h0 inside the disk; ratio; with h0), h_center (with h), m_center, m_over_mc (A/m, mean z components inside the disk; with m), mean_height, rms_height (m), rms_over_spacing, wavelength (m, the spectrum's peak), wavelength_over_lambda_c, peaks, psi6, peak_distance (m, median nearest-peak distance), peak_distance_over_lattice (against 2λ_c/√3); an undefined figure (no peaks) is 0"))
     .param(ParamSpec::vec3("center", "m", [0.0, 0.0, 0.0], "centre of the measured disk (its z is ignored)"))
     .param(ParamSpec::float("radius", "m", 0.02, "radius of the measured disk: keep it a critical wavelength or more inside the walls").positive())
     .param(ParamSpec::float("cell", "", 1.0, "side of the height field's cells as a multiple of the particle spacing").positive())
@@ -195,10 +195,9 @@ impl Node for SurfacePattern {
             p.f64_at("gravity", t),
             chi,
         );
-        let applied = match h0 {
-            Some(v) if n > 0 => v.iter().map(|x| x.z as f64).sum::<f64>() / n as f64,
-            _ => f64::NAN,
-        };
+        // Over the disk, as M: a coil pair's field falls off towards the rim,
+        // and the onset is the disk's.
+        let applied = disk_mean_z(h0, &particles.positions, centre, radius);
         let m_center = disk_mean_z(m, &particles.positions, centre, radius);
         let fig = measure(
             &particles.positions,
@@ -250,6 +249,38 @@ impl Node for SurfacePattern {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The applied field is the disk's (as M is), not the whole fluid's: in
+    /// a Helmholtz pair's field over a 60 mm wide layer the centre's 20 mm
+    /// see 11.93 A/m per ampere-turn, the whole layer about 3 % less.
+    #[test]
+    fn the_applied_field_is_averaged_over_the_measured_disk() {
+        let yaml = "clock: {dt: 0.01, steps: 1}
+nodes:
+  - {id: p, type: lattice, params: {shape: box, min: [-0.03, -0.03, 0], max: [0.03, 0.03, 0.003], spacing: 0.001}}
+  - id: c
+    type: coils
+    params: {coils: [{center: [0, 0, -0.0285], radius: 0.06, current: 1000}, {center: [0, 0, 0.0315], radius: 0.06, current: 1000}]}
+    inputs: {particles: p/particles}
+  - {id: pattern, type: surface_pattern, params: {radius: 0.01}, inputs: {particles: p/particles, h0: c/h0}}
+";
+        let out = crate::testutil::run_graph(yaml, 1).unwrap();
+        let m = out["pattern/metrics"].as_metrics().expect("metrics");
+        let applied = m
+            .values
+            .iter()
+            .find(|(k, _)| k == "applied_field")
+            .unwrap()
+            .1;
+        let centre = 0.8f64.powf(1.5) * 1000.0 / 0.06;
+        assert!(
+            (applied / centre - 1.0).abs() < 2e-3,
+            "{applied} vs {centre}"
+        );
+        let h0 = crate::testutil::field(&out, "c/h0");
+        let all = h0.values.iter().map(|v| v.z as f64).sum::<f64>() / h0.values.len() as f64;
+        assert!(all < 0.99 * applied, "whole layer {all}, disk {applied}");
+    }
 
     #[test]
     fn critical_point_of_the_ferrofluid_preset() {

@@ -65,11 +65,25 @@ pub fn isa() -> Isa {
 /// `pipeline/ferrofluid` 26–29 against 36–38 ms, its magnetization 72–77 ms
 /// either way.
 pub fn preferred() -> Isa {
-    let best = detected();
-    if best == Isa::Avx512 && amd_family() == Some(0x19) {
-        return Isa::Avx2;
+    prefer(detected(), amd_family())
+}
+
+/// [`preferred`] for a CPU whose widest set is `best` and whose AMD family
+/// (`None`: not AMD) is `family`.
+fn prefer(best: Isa, family: Option<u32>) -> Isa {
+    if best == Isa::Avx512 && family == Some(0x19) {
+        Isa::Avx2
+    } else {
+        best
     }
-    best
+}
+
+/// The family in CPUID leaf 1's EAX: base family, plus the extended family
+/// when the base is 0xf (as on every AMD since the K8).
+fn family(eax: u32) -> u32 {
+    let base = (eax >> 8) & 0xf;
+    let extended = (eax >> 20) & 0xff;
+    if base == 0xf { base + extended } else { base }
 }
 
 /// The CPU family of an AMD processor (CPUID leaf 1: base family plus
@@ -87,10 +101,7 @@ fn amd_family() -> Option<u32> {
             return None;
         }
         // Leaf 1 exists on every x86-64 CPU.
-        let eax = __cpuid(1).eax;
-        let base = (eax >> 8) & 0xf;
-        let extended = (eax >> 20) & 0xff;
-        Some(if base == 0xf { base + extended } else { base })
+        Some(family(__cpuid(1).eax))
     }
     #[cfg(not(target_arch = "x86_64"))]
     None
@@ -109,4 +120,30 @@ pub fn detected() -> Isa {
         }
     }
     Isa::Scalar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Family from leaf 1's EAX: this host's Zen 4 EPYC (family 25, model
+    /// 17: 0x00A10F11), a Zen 3 (0x00A20F10, also 19h), a Zen 5
+    /// (0x00B40F40, 1Ah) and an Intel core (0x000906EA, family 6).
+    #[test]
+    fn cpu_family_adds_the_extended_family_to_a_base_of_0xf() {
+        assert_eq!(family(0x00A1_0F11), 0x19);
+        assert_eq!(family(0x00A2_0F10), 0x19);
+        assert_eq!(family(0x00B4_0F40), 0x1A);
+        assert_eq!(family(0x0009_06EA), 6);
+    }
+
+    /// AVX2 on AMD family 19h with AVX-512 (Zen 4); the widest set elsewhere.
+    #[test]
+    fn zen_4_prefers_the_avx2_loops_and_nothing_else_is_narrowed() {
+        assert_eq!(prefer(Isa::Avx512, Some(0x19)), Isa::Avx2);
+        assert_eq!(prefer(Isa::Avx512, Some(0x1A)), Isa::Avx512);
+        assert_eq!(prefer(Isa::Avx512, None), Isa::Avx512);
+        assert_eq!(prefer(Isa::Avx2, Some(0x19)), Isa::Avx2);
+        assert_eq!(prefer(Isa::Scalar, Some(0x19)), Isa::Scalar);
+    }
 }

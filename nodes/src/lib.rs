@@ -17,6 +17,16 @@ pub mod surface;
 #[cfg(test)]
 mod testutil;
 
+/// A node's phase times as `Node::phase_seconds` reports them: each name
+/// with its seconds.
+pub(crate) fn named_seconds(names: &[&str], seconds: &[f64]) -> Vec<(String, f64)> {
+    names
+        .iter()
+        .zip(seconds)
+        .map(|(name, s)| (name.to_string(), *s))
+        .collect()
+}
+
 /// A registry holding every built-in node type.
 pub fn registry() -> Registry {
     let mut r = Registry::new();

@@ -296,11 +296,7 @@ impl Node for MagnetizationNode {
     }
 
     fn phase_seconds(&self) -> Vec<(String, f64)> {
-        PHASES
-            .iter()
-            .zip(self.phase_s)
-            .map(|(name, s)| (name.to_string(), s))
-            .collect()
+        crate::named_seconds(&PHASES, &self.phase_s)
     }
 }
 

@@ -18,6 +18,7 @@
 //! (`inner_theta`), only each Newton step's residual the accurate one.
 
 pub mod fmm;
+mod inverse;
 pub mod kernel;
 mod simd;
 pub mod solve;

@@ -13,6 +13,7 @@
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
+use super::inverse::inverse_langevin;
 use super::tree::DipoleSum;
 
 /// Magnetization law M(H), M ∥ H.
@@ -124,23 +125,6 @@ pub fn langevin_slope(xi: f64) -> f64 {
     }
 }
 
-/// L(ξ) and dL/dξ for ξ ≥ 0 from one exponential, for the inverse law's
-/// Newton iterations (the separate tanh and sinh of [`langevin`] and
-/// [`langevin_slope`] cost twice as much, and the inverse was a tenth of the
-/// coupled step's CPU): with e = expm1(−2ξ), coth ξ = (2 + e)/(−e) and
-/// 1/sinh²ξ = 4(1 + e)/e². The same series below 0.05 and asymptotes above 20.
-fn langevin_and_slope(xi: f64) -> (f64, f64) {
-    if xi < 0.05 {
-        return (langevin(xi), langevin_slope(xi));
-    }
-    if xi > 20.0 {
-        return (1.0 - 1.0 / xi, 1.0 / (xi * xi));
-    }
-    let e = (-2.0 * xi).exp_m1();
-    let inv = 1.0 / xi;
-    ((2.0 + e) / -e - inv, inv * inv - 4.0 * (1.0 + e) / (e * e))
-}
-
 /// The law inverted at one particle: the field H = g(M) at which the law
 /// gives M, and the tangent dg/dM = a I + b m̂m̂ᵀ (a = 1/χ_secant,
 /// b = 1/χ_differential − 1/χ_secant; both χ in the direction of M).
@@ -186,31 +170,9 @@ impl Law {
                         u: Vec3::ZERO,
                     };
                 }
+                // y = L(ξ): from a table (see [`super::inverse`]).
                 let y = (len / ms).min(1.0 - 1e-9);
-                // L(ξ) = y: Cohen's approximant (within 5 %), then Newton (L is
-                // increasing, concave for ξ > 0). Newton's error after a step is
-                // about the step squared (relative to ξ, the curvature of L is
-                // of order one), so a step below 1e-5 ξ leaves ~1e-10 ξ, far
-                // below f32 rounding: stopping there saves the step that only
-                // confirmed it (3 exponentials instead of 4 on the coupled
-                // bench's fluid). The slope of the last step is the tangent's.
-                let mut xi = y * (3.0 - y * y) / (1.0 - y * y);
-                let mut slope = 0.0;
-                for _ in 0..6 {
-                    let (l, d) = langevin_and_slope(xi);
-                    slope = d;
-                    if !(d > 0.0) {
-                        break;
-                    }
-                    let step = (l - y) / d;
-                    xi -= step;
-                    if step.abs() <= 1e-5 * xi {
-                        break;
-                    }
-                }
-                if !(slope > 0.0) {
-                    slope = langevin_slope(xi);
-                }
+                let (xi, slope) = inverse_langevin(y);
                 let h_len = xi * ms / (3.0 * chi0);
                 let chi_s = len / h_len;
                 let chi_d = 3.0 * chi0 * slope;
@@ -441,20 +403,9 @@ mod tests {
         assert_eq!(law.magnetization(Vec3::ZERO), Vec3::ZERO);
     }
 
-    #[test]
-    fn langevin_from_one_exponential_matches_tanh_and_sinh() {
-        for k in 0..=4000 {
-            let xi = 1e-3 * 1.003f64.powi(k);
-            let (l, d) = langevin_and_slope(xi);
-            let (lw, dw) = (langevin(xi), langevin_slope(xi));
-            assert!((l - lw).abs() <= 1e-12 * lw, "ξ {xi}: L {l} vs {lw}");
-            assert!((d - dw).abs() <= 1e-9 * dw, "ξ {xi}: L' {d} vs {dw}");
-        }
-    }
-
-    /// The inverse's Newton iterations stop early (step below 1e-5 ξ): the
-    /// field must still be the law's inverse to f32 rounding, against a
-    /// bisection on L in f64, from the linear range to near saturation.
+    /// The law's inverse at a particle (from the table of ξ = L⁻¹(y)): the
+    /// field must be the law's inverse to f32 rounding, against a bisection
+    /// on L in f64, from the linear range to near saturation.
     #[test]
     fn inverse_law_is_exact_to_single_precision() {
         let (chi0, ms) = (1.5, 30e3);

@@ -21,9 +21,11 @@
 //! cost's growth with N. `FF_STEPS` overrides the step count (the first
 //! 3 steps start the solve cold and are not timed: a run of 3 or fewer has
 //! NaN for its times) and `FF_CHECKS` (e.g. `140,141,142`) the steps
-//! checked; a value that does not parse is an error. For tuning,
-//! `FF_MAG_PARAMS` adds parameters to the magnetization node (YAML flow
-//! mapping entries, e.g. `theta: 0.22, inner_theta: 0.6`).
+//! checked; a value that does not parse is an error. The magnetization node
+//! takes the parameters of graphs/ferrofluid.yaml (`theta: 0.25`); for
+//! tuning, `FF_MAG_PARAMS` adds parameters to it (YAML flow mapping
+//! entries, e.g. `theta: 0.22, inner_theta: 0.6`; a `theta` there replaces
+//! the graph's).
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -328,8 +330,52 @@ pub fn growth(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
 
 /// `FF_MAG_PARAMS`, as entries to append to the magnetization's parameters.
 fn mag_extra() -> String {
-    match std::env::var("FF_MAG_PARAMS") {
-        Ok(p) if !p.trim().is_empty() => format!(", {p}"),
-        _ => String::new(),
+    let extra = std::env::var("FF_MAG_PARAMS").unwrap_or_default();
+    mag_params(&extra)
+}
+
+/// The magnetization parameters the bench adds to [`GRAPH`]: those of
+/// graphs/ferrofluid.yaml (`theta: 0.25`) and `extra` (YAML flow mapping
+/// entries), whose `theta` replaces the graph's.
+fn mag_params(extra: &str) -> String {
+    let mut out = String::new();
+    let sets_theta = extra
+        .split(',')
+        .any(|e| e.trim_start().starts_with("theta:"));
+    if !sets_theta {
+        out.push_str(", theta: 0.25");
+    }
+    if !extra.trim().is_empty() {
+        out.push_str(", ");
+        out.push_str(extra);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bench_takes_the_default_graphs_opening_angle_unless_told_otherwise() {
+        assert_eq!(mag_params(""), ", theta: 0.25");
+        assert_eq!(
+            mag_params("inner_theta: 0.6"),
+            ", theta: 0.25, inner_theta: 0.6"
+        );
+        assert_eq!(
+            mag_params("inner_theta: 0.6, theta: 0.22"),
+            ", inner_theta: 0.6, theta: 0.22"
+        );
+        // The same θ as the graph whose coupled step this bench measures.
+        let g: serde_yaml::Value =
+            serde_yaml::from_str(include_str!("../../graphs/ferrofluid.yaml")).unwrap();
+        let node = g["nodes"]
+            .as_sequence()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == "magnetization")
+            .unwrap();
+        assert_eq!(node["params"]["theta"].as_f64(), Some(0.25));
     }
 }

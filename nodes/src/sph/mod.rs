@@ -126,6 +126,7 @@ pub fn info() -> NodeTypeInfo {
     .param(ParamSpec::bool("divergence_solve", true, "run DFSPH's divergence-free solve"))
     .param(ParamSpec::int("min_iterations", "", 2, "fewest pressure iterations per solve").min(0.0).max(1000.0))
     .param(ParamSpec::int("max_iterations", "", 100, "most pressure iterations per solve").min(1.0).max(10000.0))
+    .param(ParamSpec::float("chebyshev", "", 0.8, "Chebyshev acceleration of the DFSPH density solve from its third iteration (Wang 2015): the estimated spectral radius ρ of its Jacobi iteration, in [0, 1); 0 runs plain Jacobi. At 0.8 a 10 mm layer at 1 mm needs 6.0 iterations a step instead of 10.7").min(0.0).max(0.99).constant())
     .param(ParamSpec::float("cfl", "", 0.4, "Courant number: substep ≤ cfl · spacing / max speed (DFSPH) or / (sound speed + max speed) (WCSPH)").positive().max(2.0).constant())
     .param(ParamSpec::int("max_substeps", "", 64, "most substeps per engine step").min(1.0).max(10000.0))
     .param(ParamSpec::float("sound_speed", "m/s", 0.0, "WCSPH speed of sound; 0: 10 × √(2 |g| fluid height)").min(0.0).constant())
@@ -265,6 +266,7 @@ impl SphNode {
             divergence_solve: p.bool("divergence_solve"),
             min_iterations: min_it as u32,
             max_iterations: max_it as u32,
+            chebyshev: p.f64("chebyshev"),
             cfl: p.f64("cfl"),
             max_substeps: p.int("max_substeps") as u32,
             sound_speed: p.f64("sound_speed"),

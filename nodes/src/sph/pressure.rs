@@ -242,6 +242,12 @@ pub fn divergence_rates(
 pub struct Dfsph {
     /// Stiffness increment of the current iteration, m²/s².
     dk: Vec<f32>,
+    /// The density solve's Chebyshev iterates: velocities and stiffnesses
+    /// one iteration back, and a copy of the current ones.
+    v_back: Vec<Vec3>,
+    v_copy: Vec<Vec3>,
+    k_back: Vec<f32>,
+    k_copy: Vec<f32>,
 }
 
 /// Settings of one solve.
@@ -250,7 +256,27 @@ pub struct SolveSettings {
     pub tolerance: f64,
     pub min_iterations: u32,
     pub max_iterations: u32,
+    /// Estimated spectral radius ρ of the Jacobi iteration for the density
+    /// solve's Chebyshev acceleration ([`CHEBYSHEV_FROM`]); 0: none.
+    pub chebyshev: f32,
 }
+
+/// The density solve's iteration from which Chebyshev semi-iterative
+/// acceleration (Wang 2015, "A Chebyshev semi-iterative approach for
+/// accelerating projective and position-based dynamics") extrapolates each
+/// Jacobi iterate: q⁽ᵏ⁺¹⁾ = ω_k (q̂⁽ᵏ⁺¹⁾ − q⁽ᵏ⁻¹⁾) + q⁽ᵏ⁻¹⁾ over velocities
+/// and summed stiffnesses, ω = 2/(2 − ρ²) at this iteration, then
+/// ω ← 4/(4 − ρ² ω). Why: each Jacobi iteration carries pressure one
+/// neighbour further, so a deep layer whose weight the warm start leaves
+/// half unsupported needs as many iterations as it is particles deep
+/// (10.7 a step in the coupled bench's 10 mm layer at 1 mm and 1 ms).
+/// Measured there (bench graph, steps 20–59): ρ 0.8 from the first
+/// iteration 5.0, from the second 6.0, from the third 6.3 iterations; from
+/// the first, the resting column's rms speed rose to 0.066 m/s (limit
+/// 0.06) at ρ 0.7 and a kicked standing wave lost a quarter of its mode:
+/// solves that end within two iterations (the column, the dam break, the
+/// wave) stay plain Jacobi.
+pub const CHEBYSHEV_FROM: u32 = 2;
 
 /// Fraction of the last substep's stiffness a DFSPH solve starts from (warm
 /// start). The caller scales the stiffness by it and applies it to the
@@ -262,7 +288,8 @@ pub struct SolveSettings {
 /// Why not more, though the density solve rebuilds the other half every
 /// substep (8.5 iterations per step in a 10-particle-deep layer at 1 mm and
 /// 1 ms, where one step of gravity compresses the bottom by 1 %, against
-/// ~1 per substep in the dam break): measured 2026-12-19 on that layer,
+/// ~1 per substep in the dam break; since 2026-12-21 [`CHEBYSHEV_FROM`]
+/// accelerates those iterations instead): measured 2026-12-19 on that layer,
 /// 0.7 / 0.85 / 0.95 for the density solve gave 6.6 / 4.5 / 2.8 iterations,
 /// but the resting water column's test fails from 0.8 (particles faster
 /// than 0.25 m/s) and the dam break and droplet tests at 0.9; the whole
@@ -358,6 +385,8 @@ impl Dfsph {
         let n = v.len();
         self.dk.resize(n, 0.0);
         let inv_dt2 = 1.0 / (dt * dt);
+        let rho2 = s.chebyshev * s.chebyshev;
+        let mut omega = 1.0f32;
         let mut it = 0;
         let mut err;
         loop {
@@ -371,7 +400,26 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
+            if rho2 > 0.0 {
+                self.v_copy.clear();
+                self.v_copy.extend_from_slice(v);
+                self.k_copy.clear();
+                self.k_copy.extend_from_slice(kd);
+            }
             apply_pressure(chunks, local, &self.dk, v, dt, Some(&mut *kd));
+            if rho2 > 0.0 && it >= CHEBYSHEV_FROM {
+                omega = if it == CHEBYSHEV_FROM {
+                    2.0 / (2.0 - rho2)
+                } else {
+                    4.0 / (4.0 - rho2 * omega)
+                };
+                extrapolate(v, &self.v_back, omega);
+                extrapolate(kd, &self.k_back, omega);
+            }
+            if rho2 > 0.0 {
+                std::mem::swap(&mut self.v_back, &mut self.v_copy);
+                std::mem::swap(&mut self.k_back, &mut self.k_copy);
+            }
             it += 1;
         }
         SolveStats {
@@ -379,6 +427,21 @@ impl Dfsph {
             error: err,
         }
     }
+}
+
+/// x ← back + ω (x − back), in parallel.
+fn extrapolate<T>(x: &mut [T], back: &[T], omega: f32)
+where
+    T: Copy
+        + Send
+        + Sync
+        + std::ops::Sub<Output = T>
+        + std::ops::Add<Output = T>
+        + std::ops::Mul<f32, Output = T>,
+{
+    x.par_iter_mut()
+        .zip(back.par_iter())
+        .for_each(|(x, b)| *x = *b + (*x - *b) * omega);
 }
 
 /// Weakly compressible pressure (Tait equation, Becker & Teschner 2007):

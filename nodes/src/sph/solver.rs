@@ -47,6 +47,9 @@ pub struct SolverSettings {
     pub divergence_solve: bool,
     pub min_iterations: u32,
     pub max_iterations: u32,
+    /// Chebyshev acceleration of the density solve: the Jacobi iteration's
+    /// estimated spectral radius, 0 for none (see `pressure::CHEBYSHEV_FROM`).
+    pub chebyshev: f64,
     /// Courant number: substep dt ≤ cfl · spacing / v_max.
     pub cfl: f64,
     pub max_substeps: u32,
@@ -401,10 +404,11 @@ impl Solver {
             stats.phase_ms[slot] += (now - clock).as_secs_f64() * 1e3;
             clock = now;
         };
-        let solve = |tolerance| SolveSettings {
+        let solve = |tolerance, chebyshev| SolveSettings {
             tolerance,
             min_iterations: st.min_iterations,
             max_iterations: st.max_iterations,
+            chebyshev,
         };
         let divergence = st.scheme == Scheme::Dfsph && st.divergence_solve;
         // The density solve's warm start rides along with the forces.
@@ -516,7 +520,7 @@ impl Solver {
                 &mut self.v,
                 &mut self.kv,
                 dt,
-                solve(st.divergence_tolerance),
+                solve(st.divergence_tolerance, 0.0),
                 |v, dk, last| {
                     if last {
                         forces_done = true;
@@ -549,7 +553,7 @@ impl Solver {
                     &mut self.v,
                     &mut self.kd,
                     dt,
-                    solve(st.density_tolerance),
+                    solve(st.density_tolerance, st.chebyshev as f32),
                 );
                 stats.density_iterations += s.iterations;
                 stats.solver_error = s.error;

@@ -500,3 +500,40 @@ fn a_standing_wave_is_kicked_in_at_its_time() {
         mode(&after)
     );
 }
+
+/// The density solve's Chebyshev acceleration (`chebyshev`): a layer 10
+/// particles deep at 1 mm and 1 ms (the coupled bench's, 16 mm across)
+/// needs 6 iterations a step as plain Jacobi, which carries pressure one
+/// neighbour per iteration (10.7 at the bench's 64 mm); accelerated it must
+/// need far fewer (4.0) for the same tolerance, and rest the same (kinetic
+/// energy, compression).
+#[test]
+fn chebyshev_cuts_a_deep_layers_density_iterations() {
+    let layer = |rho: f64| {
+        let p = params(&format!(
+            "preset: ferrofluid\nspacing: 0.001\nxsph: 0.05\nchebyshev: {rho}\n\
+             container: {{kind: box, min: [-0.008, -0.008, 0], max: [0.008, 0.008, 0.02]}}\n\
+             fluid: {{shape: box, min: [-0.008, -0.008, 0], max: [0.008, 0.008, 0.0100001]}}"
+        ));
+        let mut node = SphNode::build(&p).unwrap();
+        let (_, m) = run(&mut node, &p, 60, 0.001);
+        let mean = |k: &str| m[20..].iter().map(|x| x.get(k).unwrap()).sum::<f64>() / 40.0;
+        (
+            mean("density_iterations"),
+            mean("kinetic_energy"),
+            mean("solver_error"),
+        )
+    };
+    let (plain, ke0, e0) = layer(0.0);
+    let (fast, ke1, e1) = layer(0.8);
+    eprintln!(
+        "density iterations {plain} plain, {fast} accelerated; kinetic energy {ke0:e} / {ke1:e} J; error {e0:e} / {e1:e}"
+    );
+    assert!(plain > 5.0, "plain Jacobi: {plain} iterations a step");
+    assert!(fast < 0.75 * plain, "accelerated: {fast} against {plain}");
+    assert!(e1 <= 1e-3 && e0 <= 1e-3, "mean compression {e0} / {e1}");
+    assert!(
+        (ke1 / ke0 - 1.0).abs() < 0.2,
+        "kinetic energy {ke0:e} / {ke1:e}"
+    );
+}

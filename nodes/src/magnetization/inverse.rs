@@ -87,6 +87,22 @@ pub fn inverse_langevin(y: f64) -> (f64, f64) {
     (r * c, 1.0 / (dr * c + r * dc))
 }
 
+/// ξ with L(ξ) = y by bisection in f64 (200 halvings of [0, 10⁶]): the
+/// tests' reference.
+#[cfg(test)]
+pub fn inverse_by_bisection(y: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1e6f64);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if langevin(mid) < y {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,16 +115,7 @@ mod tests {
         for k in 1..4000 {
             let y = (k as f64 + 0.37) / 4000.37;
             let (xi, slope) = inverse_langevin(y);
-            let (mut lo, mut hi) = (0.0f64, 1e6f64);
-            for _ in 0..200 {
-                let mid = 0.5 * (lo + hi);
-                if langevin(mid) < y {
-                    lo = mid
-                } else {
-                    hi = mid
-                }
-            }
-            let want = 0.5 * (lo + hi);
+            let want = inverse_by_bisection(y);
             let e = (xi - want).abs() / want;
             let es = (slope - langevin_slope(want)).abs() / langevin_slope(want);
             worst = (worst.0.max(e), worst.1.max(es));

@@ -414,16 +414,7 @@ mod tests {
             let y = k as f64 / 200.0;
             let m = Vec3::new(0.0, 0.0, (y * ms) as f32);
             let yf = m.z as f64 / ms;
-            let (mut lo, mut hi) = (0.0f64, 1e4f64);
-            for _ in 0..200 {
-                let mid = 0.5 * (lo + hi);
-                if langevin(mid) < yf {
-                    lo = mid
-                } else {
-                    hi = mid
-                }
-            }
-            let want = 0.5 * (lo + hi) * ms / (3.0 * chi0);
+            let want = super::super::inverse::inverse_by_bisection(yf) * ms / (3.0 * chi0);
             let got = law.inverse(m).h.z as f64;
             let e = (got - want).abs() / want;
             assert!(

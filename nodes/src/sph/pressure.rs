@@ -400,7 +400,9 @@ impl Dfsph {
             if (err <= s.tolerance && it >= s.min_iterations) || it >= s.max_iterations {
                 break;
             }
-            if rho2 > 0.0 {
+            // Iterate it − 1 is needed from CHEBYSHEV_FROM on: copy from the one before.
+            let keep = rho2 > 0.0 && it + 1 >= CHEBYSHEV_FROM;
+            if keep {
                 self.v_copy.clear();
                 self.v_copy.extend_from_slice(v);
                 self.k_copy.clear();
@@ -416,7 +418,7 @@ impl Dfsph {
                 extrapolate(v, &self.v_back, omega);
                 extrapolate(kd, &self.k_back, omega);
             }
-            if rho2 > 0.0 {
+            if keep {
                 std::mem::swap(&mut self.v_back, &mut self.v_copy);
                 std::mem::swap(&mut self.k_back, &mut self.k_copy);
             }

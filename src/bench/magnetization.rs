@@ -22,7 +22,7 @@
 
 use anyhow::{Result, anyhow, bail};
 use ferroflow_nodes::lattice::Shape;
-use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
+use ferroflow_nodes::magnetization::solve::{Law, Preconditioner, SolveSettings, solve};
 use ferroflow_nodes::magnetization::tree::{
     direct_field_at, max_relative_error, rms_relative_error,
 };
@@ -164,7 +164,16 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<BenchRecord>> {
         let mut s2 = DipoleSum::new(&pos, h, method);
         let mut m: Vec<Vec3> = h0.iter().map(|x| *x * 0.75).collect();
         let mut hf: Vec<Vec3> = h0.iter().zip(&m).map(|(a, b)| *a - *b / 3.0).collect();
-        let rep = solve(&mut s2, None, law, &h0, &mut m, &mut hf, &settings);
+        let rep = solve(
+            &mut s2,
+            None,
+            law,
+            &h0,
+            &mut m,
+            &mut hf,
+            &settings,
+            Preconditioner::block_jacobi(),
+        );
         let solve_ms = t.elapsed().as_secs_f64() * 1e3;
         let moments: Vec<Vec3> = m.iter().map(|x| *x * v as f32).collect();
         let mut field = vec![Vec3::ZERO; n];

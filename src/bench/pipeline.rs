@@ -34,7 +34,7 @@ use std::time::Instant;
 use anyhow::{Result, anyhow};
 use ferroflow_engine::prelude::*;
 use ferroflow_nodes::force::{ForceSettings, kelvin_force};
-use ferroflow_nodes::magnetization::solve::{Law, SolveSettings, solve};
+use ferroflow_nodes::magnetization::solve::{Law, Preconditioner, SolveSettings, solve};
 use ferroflow_nodes::magnetization::tree::rms_relative_error;
 use ferroflow_nodes::magnetization::{DipoleSum, Method};
 
@@ -196,7 +196,16 @@ fn accuracy(s: &Snapshot) -> Result<(f64, f64)> {
         max_iterations: 400,
         volume,
     };
-    let rep = solve(&mut sum, None, LAW, &h0, &mut m, &mut h, &settings);
+    let rep = solve(
+        &mut sum,
+        None,
+        LAW,
+        &h0,
+        &mut m,
+        &mut h,
+        &settings,
+        Preconditioner::block_jacobi(),
+    );
     if !rep.converged {
         return Err(anyhow!(
             "step {}: the reference solve stopped at residual {:.2e}",

@@ -16,10 +16,18 @@
 //! moved with the particles, until a particle has gone `rebuild_distance`
 //! from where it was at the build; and the CG products take a cheaper tree
 //! (`inner_theta`), only each Newton step's residual the accurate one.
+//! The pairs closer than `near_radius` ([`near`], found with the trees and
+//! kept while they are) serve twice: the warm start is corrected by their
+//! field summed at the new positions (the part of H that moves fastest and
+//! least coherently), and the CG steps are preconditioned by Jacobi sweeps
+//! on the near-field system: on the coupled bench one CG product a step
+//! instead of two.
 
 pub mod fmm;
 mod inverse;
 pub mod kernel;
+pub mod near;
+mod near_simd;
 mod simd;
 pub mod solve;
 pub mod tree;
@@ -43,14 +51,19 @@ struct MagnetizationNode {
     sum: Option<DipoleSum>,
     /// The cheaper sum of the solve's CG products (`inner_theta`), kept likewise.
     inner: Option<DipoleSum>,
+    /// The near-field pairs of this step (kept for their allocations).
+    near: Option<near::NearOperator>,
+    /// The field history behind the warm start's predictor.
+    predictor: near::Predictor,
     /// Wall time over the run, s, by phase (see [`PHASES`]).
-    phase_s: [f64; 4],
+    phase_s: [f64; 5],
 }
 
 /// Names of the node's phases in `summary.json`: building or moving the
-/// trees, the accurate evaluations (each Newton step's residual), the
+/// trees, the near field (its pairs, the predictor and the preconditioner's
+/// sweeps), the accurate evaluations (each Newton step's residual), the
 /// solve's CG products, and the rest (law, warm start, outputs).
-const PHASES: [&str; 4] = ["trees", "field", "products", "other"];
+const PHASES: [&str; 5] = ["trees", "near", "field", "products", "other"];
 
 /// Keeps the sum in `slot`, moved to `positions`, while it was built for
 /// these particles with this smoothing, method and M2L cap and none has moved
@@ -219,6 +232,30 @@ impl Node for MagnetizationNode {
         }
         let trees_s = trees.elapsed().as_secs_f64();
         let sum = self.sum.as_mut().expect("built above");
+        let near_clock = std::time::Instant::now();
+        // The near-field pairs are found with the trees and kept while they
+        // are (moved, factors of the build; measured on the coupled bench:
+        // finding them every step costs more than the CG product they save).
+        let radius = (p.f64("near_radius") * volume.cbrt()) as f32;
+        if radius > 0.0 {
+            match &mut self.near {
+                Some(op) if !rebuilt && op.matches(n, h, volume as f32, radius) => {
+                    op.move_to(positions)
+                }
+                Some(op) => op.rebuild(positions, h, volume as f32, radius),
+                None => {
+                    self.near = Some(near::NearOperator::build(
+                        positions,
+                        h,
+                        volume as f32,
+                        radius,
+                    ))
+                }
+            }
+        } else {
+            self.near = None;
+        }
+        let mut near_s = near_clock.elapsed().as_secs_f64();
         let last_m = self.warm.clone();
         if self.older.len() == n && self.warm.len() == n {
             extrapolate(&mut self.warm, &self.older);
@@ -233,6 +270,16 @@ impl Node for MagnetizationNode {
                 })
                 .collect();
         }
+        let near_clock = std::time::Instant::now();
+        match self.near.as_mut() {
+            Some(op) => {
+                if let Some(h_est) = self.predictor.estimate(op, &h0, &self.warm) {
+                    solve::predictor_step(law, &mut self.warm, &h_est);
+                }
+            }
+            None => self.predictor.clear(),
+        }
+        near_s += near_clock.elapsed().as_secs_f64();
         let mut hfield = vec![Vec3::ZERO; n];
         let rep = solve::solve(
             sum,
@@ -242,7 +289,17 @@ impl Node for MagnetizationNode {
             &mut self.warm,
             &mut hfield,
             &settings,
+            solve::Preconditioner {
+                near: self
+                    .near
+                    .as_mut()
+                    .map(|op| op as &mut dyn solve::NearProduct),
+                sweeps: p.int("near_sweeps") as usize,
+            },
         );
+        if self.near.is_some() {
+            self.predictor.record(&hfield, &h0);
+        }
         if !rep.converged {
             tracing::warn!(
                 step = ctx.step,
@@ -268,6 +325,8 @@ impl Node for MagnetizationNode {
         metrics.push("direct_sources_per_particle", counts.direct_per_target);
         metrics.push("multipoles_per_particle", counts.multipoles_per_target);
         metrics.push("m2l_per_group", counts.m2l_per_group);
+        let near_pairs = self.near.as_ref().map_or(0.0, |o| o.pairs_per_particle());
+        metrics.push("near_pairs_per_particle", near_pairs);
         let positions = particles.positions.clone();
         self.older = last_m;
         ctx.emit(
@@ -288,11 +347,11 @@ impl Node for MagnetizationNode {
         );
         ctx.emit_arc("metrics", Arc::new(metrics.into()));
         let total = start.elapsed().as_secs_f64();
-        let solve = [trees_s, rep.field_s, rep.products_s];
+        let solve = [trees_s, near_s + rep.near_s, rep.field_s, rep.products_s];
         for (acc, s) in self.phase_s.iter_mut().zip(solve) {
             *acc += s;
         }
-        self.phase_s[3] += total - solve.iter().sum::<f64>();
+        self.phase_s[4] += total - solve.iter().sum::<f64>();
         Ok(())
     }
 
@@ -316,6 +375,8 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("rebuild_distance", "", 0.75, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),
         ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is 3–6e-4 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
+        ParamSpec::float("near_radius", "", 2.0, "radius R of the near field as a multiple of V^(1/3): the pairs closer than R (found when the trees are built, kept while they are) are summed at the new positions in each step's predicted warm start and make the CG preconditioner (`near_sweeps`); 0 = neither (extrapolated warm start, block Jacobi). At 2 (~26 pairs a particle) the coupled bench takes one CG product a step instead of two").min(0.0).max(4.0).constant(),
+        ParamSpec::int("near_sweeps", "", 2, "Jacobi sweeps on the near-field system in the CG preconditioner (0 = block Jacobi alone): 1 / 2 / 3 leave 5.4e-4 / 4.2e-4 / 4.2e-4 after the coupled bench's first CG product").min(0.0).max(8.0).constant(),
     ]
 }
 
@@ -329,7 +390,7 @@ pub fn register(r: &mut Registry) {
     .input(PortSpec::new("h0", StreamType::VectorField, "field of each source at the particles; all inputs add").multi().unit("A/m"))
     .output(PortSpec::new("h", StreamType::VectorField, "total field H at each particle").unit("A/m"))
     .output(PortSpec::new("m", StreamType::VectorField, "magnetization M at each particle").unit("A/m"))
-    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, tree_rebuilt (1 when the tree was built this step), mean_m_{x,y,z} (A/m), max_h (A/m), direct_sources_per_particle, multipoles_per_particle, m2l_per_group (the fast sum's load)"));
+    .output(PortSpec::new("metrics", StreamType::Metrics, "evaluations, outer_iterations, residual, converged, tree_rebuilt (1 when the tree was built this step), mean_m_{x,y,z} (A/m), max_h (A/m), direct_sources_per_particle, multipoles_per_particle, m2l_per_group (the fast sum's load), near_pairs_per_particle (pairs within `near_radius`)"));
     info.params = param_specs();
     r.register_fn(info, |_p, _ctx| {
         Ok(Box::new(MagnetizationNode {
@@ -337,7 +398,9 @@ pub fn register(r: &mut Registry) {
             older: Vec::new(),
             sum: None,
             inner: None,
-            phase_s: [0.0; 4],
+            near: None,
+            predictor: near::Predictor::default(),
+            phase_s: [0.0; 5],
         }))
     });
 }

@@ -14,6 +14,7 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use super::inverse::inverse_langevin;
+use super::near::NearOperator;
 use super::tree::DipoleSum;
 
 /// Magnetization law M(H), M ∥ H.
@@ -98,6 +99,45 @@ pub struct SolveReport {
     pub field_s: f64,
     /// Wall time of the CG products (with `inner` where given), s.
     pub products_s: f64,
+    /// Wall time of the near-field sweeps of the preconditioner, s.
+    pub near_s: f64,
+}
+
+/// The CG steps' preconditioner: block Jacobi, (G_i + I/3)⁻¹ at every
+/// particle, then `sweeps` Jacobi sweeps z ← (G + I/3)⁻¹ (r + K z) on the
+/// near-field system (G + I/3 − K) z = r, K = [`NearOperator`] (symmetric, so
+/// the preconditioner is too). Measured on the coupled bench (40,960
+/// particles, 150 steps, the predictor of [`predictor_step`] on): the first
+/// CG step leaves a relative residual of 2.0e-3 with block Jacobi alone,
+/// 8.9e-4 / 5.4e-4 with 1 sweep at R = 2 spacings (without / with the
+/// predictor), 4.2e-4 with 2 sweeps (max 7.5e-4), 4.2e-4 with 3.
+pub struct Preconditioner<'a> {
+    /// The near-field operator, or none for block Jacobi alone.
+    pub near: Option<&'a mut dyn NearProduct>,
+    /// Jacobi sweeps on the near-field system.
+    pub sweeps: usize,
+}
+
+impl Preconditioner<'static> {
+    /// Block Jacobi alone.
+    pub fn block_jacobi() -> Self {
+        Self {
+            near: None,
+            sweeps: 0,
+        }
+    }
+}
+
+/// The near-field product y = K x of a preconditioner.
+pub trait NearProduct {
+    /// y = K x.
+    fn near_product(&mut self, x: &[Vec3], y: &mut [Vec3]);
+}
+
+impl NearProduct for NearOperator {
+    fn near_product(&mut self, x: &[Vec3], y: &mut [Vec3]) {
+        self.apply(x, y, false);
+    }
 }
 
 const CHUNK: usize = 4096;
@@ -231,6 +271,7 @@ pub fn solve(
     m: &mut [Vec3],
     h: &mut [Vec3],
     s: &SolveSettings,
+    pre: Preconditioner<'_>,
 ) -> SolveReport {
     let n = h0.len();
     let v = s.volume as f32;
@@ -251,6 +292,12 @@ pub fn solve(
     let mut dm = vec![Vec3::ZERO; n];
     let mut f = vec![Vec3::ZERO; n];
     let mut inv = vec![Inverse::default(); n];
+    let sweeps = pre.sweeps;
+    let mut near = pre.near.filter(|_| sweeps > 0);
+    let mut kz = match near {
+        Some(_) => vec![Vec3::ZERO; n],
+        None => Vec::new(),
+    };
     // H(M) for the current M: one evaluation.
     let clock = std::time::Instant::now();
     total_field(sum, v, h0, m, &mut tmp, h);
@@ -279,14 +326,36 @@ pub fn solve(
         // CG on (G + N) ΔM = F from ΔM = 0.
         dm.par_iter_mut().for_each(|x| *x = Vec3::ZERO);
         r.copy_from_slice(&f);
-        let precond = |z: &mut [Vec3], r: &[Vec3], inv: &[Inverse]| {
-            z.par_iter_mut()
-                .zip(r.par_iter().zip(inv.par_iter()))
-                .for_each(|(z, (r, g))| *z = g.precondition(*r));
+        // z = P r and r·z; block Jacobi alone should the near sweeps ever
+        // give r·z ≤ 0 (P not positive definite: particles far closer
+        // than their spacing), for the rest of the solve.
+        let mut precond = |z: &mut [Vec3], r: &[Vec3], inv: &[Inverse], rep: &mut SolveReport| {
+            let clock = std::time::Instant::now();
+            let block = |z: &mut [Vec3]| {
+                z.par_iter_mut()
+                    .zip(r.par_iter().zip(inv.par_iter()))
+                    .for_each(|(z, (r, g))| *z = g.precondition(*r))
+            };
+            block(z);
+            if let Some(op) = near.as_deref_mut() {
+                for _ in 0..sweeps {
+                    op.near_product(z, &mut kz);
+                    z.par_iter_mut()
+                        .zip(r.par_iter().zip(inv.par_iter().zip(kz.par_iter())))
+                        .for_each(|(z, (r, (g, k)))| *z = g.precondition(*r + *k));
+                }
+            }
+            let mut rz = psum(n, |i| r[i].dot(z[i]) as f64);
+            if near.is_some() && !(rz > 0.0) {
+                near = None;
+                block(z);
+                rz = psum(n, |i| r[i].dot(z[i]) as f64);
+            }
+            rep.near_s += clock.elapsed().as_secs_f64();
+            rz
         };
-        precond(&mut z, &r, &inv);
+        let mut rz = precond(&mut z, &r, &inv, &mut rep);
         p.copy_from_slice(&z);
-        let mut rz = psum(n, |i| r[i].dot(z[i]) as f64);
         let mut rnorm = res;
         while rnorm > s.tolerance && rep.evaluations < s.max_iterations {
             let op = match inner.as_deref_mut() {
@@ -309,14 +378,16 @@ pub fn solve(
             r.par_iter_mut()
                 .zip(ax.par_iter())
                 .for_each(|(r, a)| *r -= alpha * *a);
-            precond(&mut z, &r, &inv);
-            let rz_new = psum(n, |i| r[i].dot(z[i]) as f64);
+            rnorm = norm(&r);
+            if rnorm <= s.tolerance || rep.evaluations >= s.max_iterations {
+                break;
+            }
+            let rz_new = precond(&mut z, &r, &inv, &mut rep);
             let beta = (rz_new / rz) as f32;
             rz = rz_new;
             p.par_iter_mut()
                 .zip(z.par_iter())
                 .for_each(|(p, z)| *p = *z + beta * *p);
-            rnorm = norm(&r);
         }
         // N ΔM = (G + N) ΔM − G ΔM, and (G + N) ΔM = F − r: into `ax`.
         ax.par_iter_mut()
@@ -346,6 +417,19 @@ pub fn solve(
     rep.residual = res;
     rep.converged = res <= limit;
     rep
+}
+
+/// The predictor of a step's warm start: one block-Jacobi step on the law
+/// at the estimated field, m ← m + (G + I/3)⁻¹ (h_est − g(m)) at every
+/// particle (G the law's inverse tangent at m). With h_est from
+/// [`super::near::Predictor`], the first accurate residual on the coupled
+/// bench is 6.8e-3 instead of 1.0e-2 (more sweeps on the near field here
+/// gave the same).
+pub fn predictor_step(law: Law, m: &mut [Vec3], h_est: &[Vec3]) {
+    m.par_iter_mut().zip(h_est.par_iter()).for_each(|(m, h)| {
+        let g = law.inverse(*m);
+        *m += g.precondition(*h - g.h);
+    });
 }
 
 /// H = H0 − M/3 + V T M.

@@ -164,7 +164,7 @@ nodes:
 /// no pressure) for a few steps, re-solving the magnetization each step.
 #[test]
 fn layer_above_a_magnet_moves_toward_it_in_a_short_run() {
-    use super::solve::{SolveSettings, solve};
+    use super::solve::{Preconditioner, SolveSettings, solve};
     use super::{DipoleSum, Method};
     use crate::force::{ForceSettings, kelvin_force};
     use crate::lattice::Shape;
@@ -212,7 +212,16 @@ fn layer_above_a_magnet_moves_toward_it_in_a_short_run() {
             },
         );
         let mut h: Vec<Vec3> = h0.iter().zip(&m).map(|(a, b)| *a - *b / 3.0).collect();
-        let rep = solve(&mut sum, None, law, &h0, &mut m, &mut h, &settings);
+        let rep = solve(
+            &mut sum,
+            None,
+            law,
+            &h0,
+            &mut m,
+            &mut h,
+            &settings,
+            Preconditioner::block_jacobi(),
+        );
         assert!(rep.converged, "{rep:?}");
         let f = kelvin_force(
             &pos,
@@ -267,7 +276,7 @@ fn fields_of_several_sources_add() {
 fn solve_converges_on_a_disordered_compressed_layer_with_high_susceptibility() {
     // SPH particles are not on a lattice: jitter a layer by up to ±0.35 spacing
     // (some pairs come within 0.3 spacing) and solve with χ = 5.
-    use super::solve::{SolveSettings, solve};
+    use super::solve::{Preconditioner, SolveSettings, solve};
     use super::{DipoleSum, Method};
     use crate::lattice::Shape;
     use glam::DVec3;
@@ -312,6 +321,7 @@ fn solve_converges_on_a_disordered_compressed_layer_with_high_susceptibility() {
             &mut m,
             &mut h,
             &settings,
+            Preconditioner::block_jacobi(),
         );
         assert!(rep.converged, "{method:?}: {rep:?}");
         // A thin layer magnetized across: demagnetizing factor ~1 in the middle,
@@ -319,5 +329,41 @@ fn solve_converges_on_a_disordered_compressed_layer_with_high_susceptibility() {
         let mz = mean(&m).z;
         assert!(mz > 0.9 * 8333.0 && mz < 1.6 * 8333.0, "{mz}");
         assert!(m.iter().all(|v| v.is_finite()));
+        // The near-field preconditioner (pairs within 2 spacings, 2 Jacobi
+        // sweeps): the same M to within the tolerances, in fewer products.
+        let mut near = super::near::NearOperator::build(&pos, 1.5 * s, s * s * s, 2.0 * s);
+        let mut m2 = vec![Vec3::ZERO; n];
+        let rep2 = solve(
+            &mut sum,
+            None,
+            Law::Linear { chi: 5.0 },
+            &h0,
+            &mut m2,
+            &mut h,
+            &settings,
+            Preconditioner {
+                near: Some(&mut near),
+                sweeps: 2,
+            },
+        );
+        assert!(rep2.converged, "{method:?} near: {rep2:?}");
+        let diff = (m
+            .iter()
+            .zip(&m2)
+            .map(|(a, b)| (*a - *b).length_squared() as f64)
+            .sum::<f64>()
+            / m.iter().map(|a| a.length_squared() as f64).sum::<f64>())
+        .sqrt();
+        assert!(
+            diff < 5e-4,
+            "{method:?}: near-preconditioned M differs by {diff:e}"
+        );
+        // (Measured: 9 CG products against 13 with block Jacobi alone.)
+        assert!(
+            (rep2.evaluations - 1) * 4 <= (rep.evaluations - 1) * 3,
+            "{method:?}: {} evaluations with the near preconditioner, {} without",
+            rep2.evaluations,
+            rep.evaluations
+        );
     }
 }

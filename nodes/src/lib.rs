@@ -6,6 +6,8 @@ pub mod coils;
 pub mod export;
 pub mod force;
 pub mod isa;
+#[cfg(target_arch = "x86_64")]
+pub mod lanes8;
 pub mod lattice;
 pub mod magnetization;
 pub mod magnets;

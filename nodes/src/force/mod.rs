@@ -272,25 +272,8 @@ fn sums_scalar(b: &Binned, k: usize, runs: &[(u32, u32)], inv_h2: f32, hits: &mu
     s
 }
 
-/// For each 8-bit lane mask, the indices of its set lanes in order, then
-/// zeros: a lane permutation with it packs the set lanes to the front.
 #[cfg(target_arch = "x86_64")]
-const PACK: [[i32; 8]; 256] = {
-    let mut t = [[0i32; 8]; 256];
-    let mut m = 0;
-    while m < 256 {
-        let (mut n, mut l) = (0, 0);
-        while l < 8 {
-            if (m >> l) & 1 == 1 {
-                t[m][n] = l as i32;
-                n += 1;
-            }
-            l += 1;
-        }
-        m += 1;
-    }
-    t
-};
+use crate::lanes8::PACK;
 
 /// [`Sums`] with AVX2 + FMA. The filter tests 8 consecutive slots of a run
 /// at once and packs the ones within h (slot and weight) to the front of

@@ -12,23 +12,7 @@ use glam::Vec3;
 
 use super::near::{Kernel, Positions};
 
-/// `PACK[m]`: the lanes set in the 8-bit mask m, in order, then zeros.
-const PACK: [[u32; 8]; 256] = {
-    let mut t = [[0u32; 8]; 256];
-    let mut m = 0;
-    while m < 256 {
-        let (mut k, mut lane) = (0, 0);
-        while lane < 8 {
-            if (m >> lane) & 1 == 1 {
-                t[m][k] = lane as u32;
-                k += 1;
-            }
-            lane += 1;
-        }
-        m += 1;
-    }
-    t
-};
+use crate::lanes8::{PACK, transpose_rows};
 
 /// AVX2 [`super::near`]'s `candidates`: the sorted indices j ≠ t in `runs`
 /// with r² < `radius2` into `cand`, their r² into `cand_r2`; returns how many.
@@ -83,7 +67,7 @@ pub unsafe fn candidates_avx2(
                 _mm256_cmpgt_epi32(end, idx),
             );
             let m = _mm256_movemask_ps(_mm256_and_ps(inside, _mm256_castsi256_ps(valid))) as usize;
-            // SAFETY: PACK[m] holds 8 u32; count ≤ the candidates before this
+            // SAFETY: PACK[m] holds 8 i32; count ≤ the candidates before this
             // group ≤ total, so count + 8 ≤ the outputs' length (asserted).
             unsafe {
                 let perm = _mm256_loadu_si256(PACK[m].as_ptr().cast());
@@ -145,20 +129,7 @@ unsafe fn rows3(rows: &[[f32; 4]], j: &[u32]) -> (__m256, __m256, __m256) {
     // SAFETY: as the caller promises.
     unsafe {
         let p = rows.as_ptr().cast::<f32>();
-        let row = |l: usize| _mm_loadu_ps(p.add(4 * *j.get_unchecked(l) as usize));
-        let r0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(0)), row(4));
-        let r1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(1)), row(5));
-        let r2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(2)), row(6));
-        let r3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(3)), row(7));
-        let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(r0, r1));
-        let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(r0, r1));
-        let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(r2, r3));
-        let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(r2, r3));
-        (
-            _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2)),
-            _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2)),
-            _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3)),
-        )
+        transpose_rows(|l| _mm_loadu_ps(p.add(4 * *j.get_unchecked(l) as usize)))
     }
 }
 

@@ -290,10 +290,7 @@ impl Node for MagnetizationNode {
             &mut hfield,
             &settings,
             solve::Preconditioner {
-                near: self
-                    .near
-                    .as_mut()
-                    .map(|op| op as &mut dyn solve::NearProduct),
+                near: self.near.as_mut(),
                 sweeps: p.int("near_sweeps") as usize,
             },
         );

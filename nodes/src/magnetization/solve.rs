@@ -113,7 +113,7 @@ pub struct SolveReport {
 /// predictor), 4.2e-4 with 2 sweeps (max 7.5e-4), 4.2e-4 with 3.
 pub struct Preconditioner<'a> {
     /// The near-field operator, or none for block Jacobi alone.
-    pub near: Option<&'a mut dyn NearProduct>,
+    pub near: Option<&'a mut NearOperator>,
     /// Jacobi sweeps on the near-field system.
     pub sweeps: usize,
 }
@@ -125,18 +125,6 @@ impl Preconditioner<'static> {
             near: None,
             sweeps: 0,
         }
-    }
-}
-
-/// The near-field product y = K x of a preconditioner.
-pub trait NearProduct {
-    /// y = K x.
-    fn near_product(&mut self, x: &[Vec3], y: &mut [Vec3]);
-}
-
-impl NearProduct for NearOperator {
-    fn near_product(&mut self, x: &[Vec3], y: &mut [Vec3]) {
-        self.apply(x, y, false);
     }
 }
 
@@ -339,7 +327,7 @@ pub fn solve(
             block(z);
             if let Some(op) = near.as_deref_mut() {
                 for _ in 0..sweeps {
-                    op.near_product(z, &mut kz);
+                    op.apply(z, &mut kz, false);
                     z.par_iter_mut()
                         .zip(r.par_iter().zip(inv.par_iter().zip(kz.par_iter())))
                         .for_each(|(z, (r, (g, k)))| *z = g.precondition(*r + *k));

@@ -54,6 +54,26 @@ pub fn isa() -> Isa {
     })
 }
 
+/// The instruction set of the dipole sum's block loops (the magnetization's
+/// pairs and multipoles, `magnetization::kernel`): the widest set this CPU
+/// runs, also where [`preferred`] takes AVX2 (Zen 4), unless `FERROFLOW_ISA`
+/// asks for one (then [`isa`], so that one switch still tests every loop).
+/// These loops gather nothing; what AVX-512 gives them on Zen 4 is 32
+/// registers, which hold all 32 targets of a block and their sums, so each
+/// source is loaded once per block instead of once per 8 targets. Measured
+/// on the coupled bench's heaped layer (40,960 particles, 2-core Zen 4
+/// EPYC, 2026-12-22, alternated): one field evaluation at θ 0.25 28.9–30.1
+/// ms against 31.7–33.2 with AVX2, at the CG products' θ 0.5 12.8–13.2
+/// against 14.9–15.6.
+pub fn isa_wide() -> Isa {
+    static ON: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| {
+        let asked = std::env::var_os("FERROFLOW_ISA").is_some()
+            || std::env::var_os("FERROFLOW_SPH_SCALAR").is_some();
+        if asked { isa() } else { detected() }
+    })
+}
+
 /// The loops that run fastest on this CPU: the widest set it runs, except
 /// AVX2 on AMD family 19h (Zen 4, the only one of that family with
 /// AVX-512). Zen 4 executes a 512-bit operation as two 256-bit halves, so
@@ -63,7 +83,8 @@ pub fn isa() -> Isa {
 /// (2026-12-21, alternated): `sph/dam_break` 12.7 / 15.8 ms a step with
 /// AVX2 against 18.4 / 20.1 with AVX-512, the SPH of the coupled
 /// `pipeline/ferrofluid` 26–29 against 36–38 ms, its magnetization 72–77 ms
-/// either way.
+/// either way (its dipole sum's loops since take AVX-512 all the same:
+/// [`isa_wide`]).
 pub fn preferred() -> Isa {
     prefer(detected(), amd_family())
 }

@@ -16,12 +16,12 @@
 //! outside and the target loop inside, so the compiler vectorizes across
 //! targets without reordering any sum (deterministic). With AVX-512 or
 //! AVX2+FMA [`p2p`], [`p2p_far`] and [`m2p`] run the intrinsic loops of
-//! `super::simd` (see [`crate::isa`]); otherwise these portable loops run, which
+//! `super::simd` (see [`crate::isa::isa_wide`]); otherwise these portable loops run, which
 //! `multiversion` compiles for AVX2+FMA too.
 
 use multiversion::multiversion;
 
-use crate::isa::{Isa, isa};
+use crate::isa::{Isa, isa_wide};
 
 /// Targets per block (two AVX-512 vectors, four AVX2 vectors).
 pub const BLOCK: usize = 32;
@@ -136,12 +136,12 @@ pub fn dipole_field(x: glam::Vec3, p: glam::Vec3, m: glam::Vec3, h: f32) -> glam
 
 /// Adds to `acc` the field of sources `lo..hi` (near or far, smoothed within `h`).
 pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    match isa() {
+    match isa_wide() {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX-512F (`isa` checked).
+        // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
         Isa::Avx512 => unsafe { super::simd::p2p(t, acc, s, lo, hi, h) },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
         Isa::Avx2 => unsafe { super::simd::p2p_avx2(t, acc, s, lo, hi, h) },
         _ => p2p_portable(t, acc, s, lo, hi, h),
     }
@@ -152,9 +152,12 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
 /// (AVX2; elsewhere it is [`p2p`]). Far pairs get the same arithmetic from
 /// either, so which one the tree calls changes no result.
 pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    match isa() {
+    match isa_wide() {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
+        Isa::Avx512 => unsafe { super::simd::p2p_far(t, acc, s, lo, hi, h) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
         Isa::Avx2 => unsafe { super::simd::p2p_far_avx2(t, acc, s, lo, hi, h) },
         _ => p2p(t, acc, s, lo, hi, h),
     }
@@ -165,9 +168,12 @@ pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize
 /// come within `h` takes the smoothed factor, as [`p2p`] gives it (AVX2: the
 /// smoothed branch only for the 8 pairs that hold one; elsewhere [`p2p`]).
 pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    match isa() {
+    match isa_wide() {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
+        Isa::Avx512 => unsafe { super::simd::p2p_moved(t, acc, s, lo, hi, h) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
         Isa::Avx2 => unsafe { super::simd::p2p_moved_avx2(t, acc, s, lo, hi, h) },
         _ => p2p(t, acc, s, lo, hi, h),
     }
@@ -220,12 +226,12 @@ pub struct Multipole {
 /// H = ∇∇G·D − Q:∇∇∇G with G = 1/(4π r), i.e.
 /// [3(D·R)R − R²D]/R⁵ + [15(R·S·R)R − 3R²(2SR + tr(S)R)]/R⁷ (times 1/4π).
 pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
-    match isa() {
+    match isa_wide() {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX-512F (`isa` checked).
+        // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
         Isa::Avx512 => unsafe { super::simd::m2p(t, acc, cells) },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`isa` checked).
+        // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
         Isa::Avx2 => unsafe { super::simd::m2p_avx2(t, acc, cells) },
         _ => m2p_portable(t, acc, cells),
     }

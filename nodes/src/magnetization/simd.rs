@@ -38,61 +38,98 @@ macro_rules! ld {
     };
 }
 
-/// AVX-512 [`super::kernel::p2p`].
+/// u (3 − x u²) with u = `_mm512_rsqrt14_ps(x)`: *twice* 1/√x, to ~1e-8
+/// relative (one Newton step on the 2⁻¹⁴ estimate), the factor 2 folded
+/// into constants as in [`twice_rsqrt_avx2`].
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn twice_rsqrt_avx512(x: __m512) -> __m512 {
+    let u = _mm512_rsqrt14_ps(x);
+    let t = _mm512_fnmadd_ps(x, _mm512_mul_ps(u, u), _mm512_set1_ps(3.0));
+    _mm512_mul_ps(u, t)
+}
+
+/// AVX-512 [`super::kernel::p2p`] (`NEAR`), [`super::kernel::p2p_far`]
+/// (neither) and [`super::kernel::p2p_moved`] (`CHECK`): the arithmetic of
+/// [`p2p_avx2_impl`] on 16 lanes, with all of a block's targets (two
+/// 16-lane groups) and sums in registers, so that each source is broadcast
+/// once per block instead of once per 8 targets: what AVX-512's 32
+/// registers buy even where its arithmetic runs at the AVX2 rate (AMD Zen
+/// 4; see `crate::isa::isa_wide`). With `CHECK` the smoothed factor is
+/// computed for a source only when one of its pairs with the block has come
+/// within `h`.
 ///
 /// Call only where AVX-512F is available (the caller checks).
 #[target_feature(enable = "avx512f")]
-pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    let inv_h = 1.0 / h;
-    let inv_h5 = inv_h * inv_h * inv_h * inv_h * inv_h;
-    let h2 = _mm512_set1_ps(h * h);
-    let vinv_h = _mm512_set1_ps(inv_h);
-    let vinv_h5 = _mm512_set1_ps(inv_h5);
-    let tiny = _mm512_set1_ps(1e-30);
-    let third = _mm512_set1_ps(1.0 / 3.0);
-    let three = _mm512_set1_ps(3.0);
+fn p2p_avx512_impl<const NEAR: bool, const CHECK: bool>(
+    t: &TargetBlock,
+    acc: &mut Acc,
+    s: &Sources,
+    lo: usize,
+    hi: usize,
+    h: f32,
+) {
+    let set = _mm512_set1_ps;
+    // Polynomial coefficients of 32 B/3 in q, with the 1/h⁵ folded in (f64, then rounded).
+    let hd = h as f64;
+    let k = 32.0 / 3.0 / hd.powi(5);
     let (c0, c1, c2, c3) = (
-        _mm512_set1_ps(168.0),
-        _mm512_set1_ps(-420.0),
-        _mm512_set1_ps(360.0),
-        _mm512_set1_ps(-105.0),
+        set((168.0 * k) as f32),
+        set((-420.0 * k) as f32),
+        set((360.0 * k) as f32),
+        set((-105.0 * k) as f32),
     );
+    let half_inv_h = set((0.5 / hd) as f32);
+    let h2 = set(h * h);
+    // Keeps rsqrt finite at r = 0 (the target itself): below f32 rounding of any other r².
+    let tiny = set(1e-30);
+    let third = set(1.0 / 3.0);
+    let groups = t.len.div_ceil(16);
     let mut tx = [_mm512_setzero_ps(); HALF];
     let mut ty = tx;
     let mut tz = tx;
     let mut ax = tx;
     let mut ay = tx;
     let mut az = tx;
-    for i in 0..t.len.div_ceil(16) {
+    for i in 0..groups {
         tx[i] = ld!(t.x, i);
         ty[i] = ld!(t.y, i);
         tz[i] = ld!(t.z, i);
-        ax[i] = ld!(acc.x, i);
-        ay[i] = ld!(acc.y, i);
-        az[i] = ld!(acc.z, i);
     }
     let (sx, sy, sz) = (&s.x[lo..hi], &s.y[lo..hi], &s.z[lo..hi]);
     let (mx, my, mz) = (&s.mx[lo..hi], &s.my[lo..hi], &s.mz[lo..hi]);
     for k in 0..sx.len() {
-        let px = _mm512_set1_ps(sx[k]);
-        let py = _mm512_set1_ps(sy[k]);
-        let pz = _mm512_set1_ps(sz[k]);
-        let qx = _mm512_set1_ps(mx[k]);
-        let qy = _mm512_set1_ps(my[k]);
-        let qz = _mm512_set1_ps(mz[k]);
-        for i in 0..t.len.div_ceil(16) {
+        let (px, py, pz) = (set(sx[k]), set(sy[k]), set(sz[k]));
+        let (qx, qy, qz) = (set(mx[k]), set(my[k]), set(mz[k]));
+        let mut d = [[_mm512_setzero_ps(); 4]; HALF];
+        let mut close = 0u16;
+        for i in 0..groups {
             let dx = _mm512_sub_ps(tx[i], px);
             let dy = _mm512_sub_ps(ty[i], py);
             let dz = _mm512_sub_ps(tz[i], pz);
             let r2 = _mm512_fmadd_ps(dx, dx, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dz, dz)));
-            let y = rsqrt_nr(_mm512_max_ps(r2, tiny));
-            let y2 = _mm512_mul_ps(y, y);
-            let far = _mm512_mul_ps(three, _mm512_mul_ps(_mm512_mul_ps(y2, y2), y));
-            let q = _mm512_mul_ps(_mm512_mul_ps(r2, y), vinv_h);
-            let poly = _mm512_fmadd_ps(q, _mm512_fmadd_ps(q, _mm512_fmadd_ps(q, c3, c2), c1), c0);
-            let near = _mm512_mul_ps(poly, vinv_h5);
-            let is_near = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(r2, h2);
-            let b = _mm512_mask_blend_ps(is_near, far, near);
+            if CHECK {
+                close |= _mm512_cmp_ps_mask::<_CMP_LT_OQ>(r2, h2);
+            }
+            d[i] = [dx, dy, dz, r2];
+        }
+        let smooth = NEAR || CHECK && close != 0;
+        for i in 0..groups {
+            let [dx, dy, dz, r2] = d[i];
+            let z = if smooth {
+                twice_rsqrt_avx512(_mm512_add_ps(r2, tiny))
+            } else {
+                twice_rsqrt_avx512(r2)
+            };
+            let z2 = _mm512_mul_ps(z, z);
+            let mut b = _mm512_mul_ps(_mm512_mul_ps(z2, z2), z);
+            if smooth {
+                let q = _mm512_mul_ps(_mm512_mul_ps(r2, z), half_inv_h);
+                let near =
+                    _mm512_fmadd_ps(q, _mm512_fmadd_ps(q, _mm512_fmadd_ps(q, c3, c2), c1), c0);
+                // A blend, not arithmetic: the far factor is infinite at r = 0.
+                b = _mm512_mask_blend_ps(_mm512_cmp_ps_mask::<_CMP_LT_OQ>(r2, h2), b, near);
+            }
             let md = _mm512_fmadd_ps(qx, dx, _mm512_fmadd_ps(qy, dy, _mm512_mul_ps(qz, dz)));
             let t3 = _mm512_mul_ps(r2, third);
             ax[i] = _mm512_fmadd_ps(b, _mm512_fmsub_ps(md, dx, _mm512_mul_ps(t3, qx)), ax[i]);
@@ -100,14 +137,50 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
             az[i] = _mm512_fmadd_ps(b, _mm512_fmsub_ps(md, dz, _mm512_mul_ps(t3, qz)), az[i]);
         }
     }
-    for i in 0..t.len.div_ceil(16) {
+    let f = set(3.0 / 32.0);
+    for i in 0..groups {
+        let (ox, oy, oz) = (ld!(acc.x, i), ld!(acc.y, i), ld!(acc.z, i));
         // SAFETY: as for the loads.
         unsafe {
-            _mm512_storeu_ps(acc.x.as_mut_ptr().add(16 * i), ax[i]);
-            _mm512_storeu_ps(acc.y.as_mut_ptr().add(16 * i), ay[i]);
-            _mm512_storeu_ps(acc.z.as_mut_ptr().add(16 * i), az[i]);
+            _mm512_storeu_ps(
+                acc.x.as_mut_ptr().add(16 * i),
+                _mm512_fmadd_ps(f, ax[i], ox),
+            );
+            _mm512_storeu_ps(
+                acc.y.as_mut_ptr().add(16 * i),
+                _mm512_fmadd_ps(f, ay[i], oy),
+            );
+            _mm512_storeu_ps(
+                acc.z.as_mut_ptr().add(16 * i),
+                _mm512_fmadd_ps(f, az[i], oz),
+            );
         }
     }
+}
+
+/// AVX-512 [`super::kernel::p2p`] (see [`p2p_avx512_impl`]).
+///
+/// Call only where AVX-512F is available (the caller checks).
+#[target_feature(enable = "avx512f")]
+pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_avx512_impl::<true, false>(t, acc, s, lo, hi, h)
+}
+
+/// AVX-512 [`super::kernel::p2p_far`]: every pair at least `h` apart.
+///
+/// Call only where AVX-512F is available (the caller checks).
+#[target_feature(enable = "avx512f")]
+pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_avx512_impl::<false, false>(t, acc, s, lo, hi, h)
+}
+
+/// AVX-512 [`super::kernel::p2p_moved`]: every pair at least `h` apart
+/// when the tree was built, not necessarily now.
+///
+/// Call only where AVX-512F is available (the caller checks).
+#[target_feature(enable = "avx512f")]
+pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_avx512_impl::<false, true>(t, acc, s, lo, hi, h)
 }
 
 /// AVX-512 [`super::kernel::m2p`].
@@ -524,11 +597,41 @@ mod tests {
         (f, scale)
     }
 
+    /// A P2P loop: (targets, sums, sources, lo, hi, h).
+    type P2p<'a> = &'a dyn Fn(&TargetBlock, &mut Acc, &Sources, usize, usize, f32);
+
     #[test]
     fn avx2_p2p_matches_f64_and_portable_near_and_far() {
         if !has_avx2_fma() {
             return;
         }
+        // SAFETY (all three): the CPU has AVX2 and FMA (checked above).
+        check_p2p_loops(
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx2(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_far_avx2(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_moved_avx2(t, a, s, lo, hi, h) },
+        );
+    }
+
+    #[test]
+    fn avx512_p2p_matches_f64_and_portable_near_and_far() {
+        if !is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: this CPU has no AVX-512F");
+            return;
+        }
+        // SAFETY (all three): the CPU has AVX-512F (checked above).
+        check_p2p_loops(
+            &|t, a, s, lo, hi, h| unsafe { p2p(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_far(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_moved(t, a, s, lo, hi, h) },
+        );
+    }
+
+    /// The near, far and moved-tree loops `near`, `far` and `moved` of one
+    /// instruction set against f64 sums and the portable loop: near and far
+    /// pairs, sources split over two calls as the tree makes them, and the
+    /// moved-tree loop equal to the near loop where pairs came within h.
+    fn check_p2p_loops(near_loop: P2p<'_>, far_loop: P2p<'_>, moved_loop: P2p<'_>) {
         let mut r = rng(7);
         let h = 1.5e-3;
         // Sources in an 8 mm cube (a few with the target positions, r = 0),
@@ -555,11 +658,8 @@ mod tests {
         let t = TargetBlock::load(&tx, &ty, &tz);
         let mut got = Acc::default();
         // Two calls over halves of the sources, as the tree makes them.
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        unsafe {
-            p2p_avx2(&t, &mut got, &s, 0, 137, h as f32);
-            p2p_avx2(&t, &mut got, &s, 137, 300, h as f32);
-        }
+        near_loop(&t, &mut got, &s, 0, 137, h as f32);
+        near_loop(&t, &mut got, &s, 137, 300, h as f32);
         let mut portable = Acc::default();
         p2p_portable(&t, &mut portable, &s, 0, 137, h as f32);
         p2p_portable(&t, &mut portable, &s, 137, 300, h as f32);
@@ -592,8 +692,7 @@ mod tests {
             );
         }
         let mut got = Acc::default();
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        unsafe { p2p_far_avx2(&t, &mut got, &far, 0, far.x.len(), h as f32) };
+        far_loop(&t, &mut got, &far, 0, far.x.len(), h as f32);
         for j in 0..BLOCK {
             let (want, scale) = p2p_f64(&far, [tx[j] as f64, ty[j] as f64, tz[j] as f64], h);
             let g = [got.x[j], got.y[j], got.z[j]];
@@ -611,11 +710,8 @@ mod tests {
         // Pairs that came within h (a kept tree's moved particles) take the
         // smoothed factor in the moved tree's loop: the same sums as `p2p`.
         let (mut all_far, mut all_near) = (Acc::default(), Acc::default());
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        unsafe {
-            p2p_moved_avx2(&t, &mut all_far, &s, 0, s.x.len(), h as f32);
-            p2p_avx2(&t, &mut all_near, &s, 0, s.x.len(), h as f32);
-        }
+        moved_loop(&t, &mut all_far, &s, 0, s.x.len(), h as f32);
+        near_loop(&t, &mut all_near, &s, 0, s.x.len(), h as f32);
         for j in 0..BLOCK {
             let (f, n) = (
                 [all_far.x[j], all_far.y[j], all_far.z[j]],

@@ -1,14 +1,15 @@
 //! AVX-512 and AVX2+FMA versions of the block loops of [`super::kernel`],
-//! chosen once at run time by `crate::isa`. The portable loops need a square
+//! chosen once at run time by `crate::isa::isa_wide`. The portable loops need a square
 //! root and a division per pair; here 1/r comes from a reciprocal square root
 //! estimate and one Newton step: `rsqrt14` with AVX-512 (relative error ~1e-8
 //! before rounding; about twice as fast as the portable loops on Intel),
 //! `rsqrt` (12 bits) with AVX2, which leaves 2e-7 (see the test
 //! `avx2_rsqrt_error_against_f64`), 1e-6 in 1/r⁵: far below the tree's
 //! ~4e-4, and cheaper than a second step on AMD Zen 3, where these loops are
-//! bound by the two FMA pipes. The AVX2 loops take one 8-lane group of
-//! targets at a time over all sources (so that nothing spills) and fold
-//! constant factors into per-source or per-cell values. Every lane does the
+//! bound by the two FMA pipes. Both fold constant factors into per-source
+//! or per-cell values. The AVX2 loops take one 8-lane group of targets at a
+//! time over all sources (so that nothing spills in 16 registers); the
+//! AVX-512 loops hold a whole block (two 16-lane groups) in their 32. Every lane does the
 //! same arithmetic in the same order, so results are still independent of the
 //! thread count.
 
@@ -19,16 +20,6 @@ use std::arch::x86_64::*;
 use super::kernel::{Acc, BLOCK, Multipole, Sources, TargetBlock};
 
 const HALF: usize = BLOCK / 16;
-
-#[inline]
-#[target_feature(enable = "avx512f")]
-fn rsqrt_nr(x: __m512) -> __m512 {
-    // y ≈ 1/√x to 2⁻¹⁴; one Newton step y (1.5 − 0.5 x y²).
-    let y = _mm512_rsqrt14_ps(x);
-    let hx = _mm512_mul_ps(_mm512_set1_ps(0.5), x);
-    let t = _mm512_fnmadd_ps(_mm512_mul_ps(hx, y), y, _mm512_set1_ps(1.5));
-    _mm512_mul_ps(y, t)
-}
 
 /// Loads 16 floats from lane group `i` of a block array.
 macro_rules! ld {
@@ -183,18 +174,26 @@ pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usi
     p2p_avx512_impl::<false, true>(t, acc, s, lo, hi, h)
 }
 
-/// AVX-512 [`super::kernel::m2p`].
+/// AVX-512 [`super::kernel::m2p`]: the arithmetic of [`m2p_avx2`] (constant
+/// factors folded into each cell's moments, 1/R from
+/// [`twice_rsqrt_avx512`]) on 16 lanes, all of a block's targets and sums
+/// in registers, so each cell is loaded once per block.
 ///
 /// Call only where AVX-512F is available (the caller checks).
 #[target_feature(enable = "avx512f")]
 pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
+    let s = _mm512_set1_ps;
+    let f = 15.0 / 128.0;
+    // 6 S R/32 = 1.6 S' R.
+    let six = s(6.0 * 128.0 / (15.0 * 32.0));
+    let groups = t.len.div_ceil(16);
     let mut tx = [_mm512_setzero_ps(); HALF];
     let mut ty = tx;
     let mut tz = tx;
     let mut ax = tx;
     let mut ay = tx;
     let mut az = tx;
-    for i in 0..t.len.div_ceil(16) {
+    for i in 0..groups {
         tx[i] = ld!(t.x, i);
         ty[i] = ld!(t.y, i);
         tz[i] = ld!(t.z, i);
@@ -202,42 +201,45 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
         ay[i] = ld!(acc.y, i);
         az[i] = ld!(acc.z, i);
     }
-    let s = _mm512_set1_ps;
     for c in cells {
+        // With z = 2/R: 1/R² = z²/4 and 1/R⁵ = z⁵/32; S' = (15/128) S, so
+        // that R·S'·R z² = (15 R·S·R/R²)/32; D/32 and 3D/32 (see `m2p_avx2`).
         let (cx, cy, cz) = (s(c.c[0]), s(c.c[1]), s(c.c[2]));
-        let (dx, dy, dz) = (s(c.d[0]), s(c.d[1]), s(c.d[2]));
-        let (sxx, syy, szz) = (s(c.s[0]), s(c.s[1]), s(c.s[2]));
-        let (sxy, sxz, syz) = (s(c.s[3]), s(c.s[4]), s(c.s[5]));
-        let tr3 = s(3.0 * (c.s[0] + c.s[1] + c.s[2]));
-        for i in 0..t.len.div_ceil(16) {
+        let (d32x, d32y, d32z) = (s(c.d[0] / 32.0), s(c.d[1] / 32.0), s(c.d[2] / 32.0));
+        let k3 = 3.0 / 32.0;
+        let (d3x, d3y, d3z) = (s(c.d[0] * k3), s(c.d[1] * k3), s(c.d[2] * k3));
+        let (sxx, syy, szz) = (s(c.s[0] * f), s(c.s[1] * f), s(c.s[2] * f));
+        let (sxy, sxz, syz) = (s(c.s[3] * f), s(c.s[4] * f), s(c.s[5] * f));
+        let tr = s(-k3 * (c.s[0] + c.s[1] + c.s[2]));
+        for i in 0..groups {
             let rx = _mm512_sub_ps(tx[i], cx);
             let ry = _mm512_sub_ps(ty[i], cy);
             let rz = _mm512_sub_ps(tz[i], cz);
             let r2 = _mm512_fmadd_ps(rx, rx, _mm512_fmadd_ps(ry, ry, _mm512_mul_ps(rz, rz)));
-            let y = rsqrt_nr(r2);
-            let inv_r2 = _mm512_mul_ps(y, y);
-            let inv_r5 = _mm512_mul_ps(_mm512_mul_ps(inv_r2, inv_r2), y);
-            let dr = _mm512_fmadd_ps(dx, rx, _mm512_fmadd_ps(dy, ry, _mm512_mul_ps(dz, rz)));
+            let z = twice_rsqrt_avx512(r2);
+            let z2 = _mm512_mul_ps(z, z);
+            let z5 = _mm512_mul_ps(_mm512_mul_ps(z2, z2), z);
+            // 3 D·R/32 − 3 tr S/32
+            let dr = _mm512_fmadd_ps(
+                d3x,
+                rx,
+                _mm512_fmadd_ps(d3y, ry, _mm512_fmadd_ps(d3z, rz, tr)),
+            );
             let srx = _mm512_fmadd_ps(sxx, rx, _mm512_fmadd_ps(sxy, ry, _mm512_mul_ps(sxz, rz)));
             let sry = _mm512_fmadd_ps(sxy, rx, _mm512_fmadd_ps(syy, ry, _mm512_mul_ps(syz, rz)));
             let srz = _mm512_fmadd_ps(sxz, rx, _mm512_fmadd_ps(syz, ry, _mm512_mul_ps(szz, rz)));
             let rsr = _mm512_fmadd_ps(rx, srx, _mm512_fmadd_ps(ry, sry, _mm512_mul_ps(rz, srz)));
-            // a = 15 RSR/R² − 3 tr S + 3 D·R
-            let a = _mm512_fmadd_ps(
-                _mm512_mul_ps(s(15.0), rsr),
-                inv_r2,
-                _mm512_fmsub_ps(s(3.0), dr, tr3),
-            );
-            let six = s(6.0);
-            let fx = _mm512_fmsub_ps(a, rx, _mm512_fmadd_ps(six, srx, _mm512_mul_ps(r2, dx)));
-            let fy = _mm512_fmsub_ps(a, ry, _mm512_fmadd_ps(six, sry, _mm512_mul_ps(r2, dy)));
-            let fz = _mm512_fmsub_ps(a, rz, _mm512_fmadd_ps(six, srz, _mm512_mul_ps(r2, dz)));
-            ax[i] = _mm512_fmadd_ps(inv_r5, fx, ax[i]);
-            ay[i] = _mm512_fmadd_ps(inv_r5, fy, ay[i]);
-            az[i] = _mm512_fmadd_ps(inv_r5, fz, az[i]);
+            // a/32 = (15 RSR/R² − 3 tr S + 3 D·R)/32
+            let a = _mm512_fmadd_ps(rsr, z2, dr);
+            let fx = _mm512_fmsub_ps(a, rx, _mm512_fmadd_ps(six, srx, _mm512_mul_ps(r2, d32x)));
+            let fy = _mm512_fmsub_ps(a, ry, _mm512_fmadd_ps(six, sry, _mm512_mul_ps(r2, d32y)));
+            let fz = _mm512_fmsub_ps(a, rz, _mm512_fmadd_ps(six, srz, _mm512_mul_ps(r2, d32z)));
+            ax[i] = _mm512_fmadd_ps(z5, fx, ax[i]);
+            ay[i] = _mm512_fmadd_ps(z5, fy, ay[i]);
+            az[i] = _mm512_fmadd_ps(z5, fz, az[i]);
         }
     }
-    for i in 0..t.len.div_ceil(16) {
+    for i in 0..groups {
         // SAFETY: as for the loads.
         unsafe {
             _mm512_storeu_ps(acc.x.as_mut_ptr().add(16 * i), ax[i]);
@@ -726,6 +728,22 @@ mod tests {
         if !has_avx2_fma() {
             return;
         }
+        // SAFETY: the CPU has AVX2 and FMA (checked above).
+        check_m2p_loop(&|t, a, c| unsafe { m2p_avx2(t, a, c) });
+    }
+
+    #[test]
+    fn avx512_m2p_matches_f64_and_portable() {
+        if !is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: this CPU has no AVX-512F");
+            return;
+        }
+        // SAFETY: the CPU has AVX-512F (checked above).
+        check_m2p_loop(&|t, a, c| unsafe { m2p(t, a, c) });
+    }
+
+    /// An M2P loop against f64 sums and the portable loop.
+    fn check_m2p_loop(m2p_loop: &dyn Fn(&TargetBlock, &mut Acc, &[Multipole])) {
         let mut r = rng(11);
         let mut rnd = |a: f64| (r() - 0.5) * a;
         let tx: Vec<f32> = (0..BLOCK).map(|_| rnd(4e-3) as f32).collect();
@@ -752,8 +770,7 @@ mod tests {
             .collect();
         let t = TargetBlock::load(&tx, &ty, &tz);
         let mut got = Acc::default();
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        unsafe { m2p_avx2(&t, &mut got, &cells) };
+        m2p_loop(&t, &mut got, &cells);
         let mut portable = Acc::default();
         m2p_portable(&t, &mut portable, &cells);
         let mut worst = 0.0f64;

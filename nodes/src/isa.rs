@@ -1,6 +1,8 @@
 //! The instruction set the hot loops of the SPH and magnetization nodes
-//! run with: detected once per process, one choice for every node, so a
-//! run does not mix code paths and one switch tests each of them.
+//! run with: detected once per process, [`isa`] for every loop but the
+//! dipole sum's pair and multipole loops, which take [`isa_wide`] (they
+//! differ only on AMD Zen 4); one switch, `FERROFLOW_ISA`, sets both, so it
+//! still tests each code path.
 
 /// Instruction sets with their own loops, narrowest first (the order is
 /// the "runs on" order: a CPU that runs one runs those before it).

@@ -33,7 +33,7 @@ fn main() {
     writeln!(s, "pub(super) const GENERATED_ORDER: usize = {p};").unwrap();
     writeln!(
         s,
-        "#[inline(always)]\n#[allow(clippy::excessive_precision, clippy::approx_constant, unused_parens)]\nfn m2l_unrolled(acc: &mut [[f32; LANES]; NL], r: &[[f32; LANES]; 3], q: &[[f32; LANES]; NQ]) {{"
+        "#[inline(always)]\n#[allow(clippy::excessive_precision, clippy::approx_constant, clippy::neg_multiply, unused_parens)]\nfn m2l_unrolled(acc: &mut [[f32; LANES]; NL], r: &[[f32; LANES]; 3], q: &[[f32; LANES]; NQ]) {{"
     )
     .unwrap();
     writeln!(s, "    let mut a = [[0.0f32; LANES]; {nd}];").unwrap();

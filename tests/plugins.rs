@@ -205,11 +205,14 @@ fn electromagnet_runs_from_the_cli_and_lists_in_nodes() {
     assert!(t.contains("param  current"), "{t}");
 }
 
+/// The values an observer saw, with their steps.
+type Seen = Arc<Mutex<Vec<(u64, Arc<Stream>)>>>;
+
 /// Collects every value of one output.
 struct Collect {
     node: String,
     port: String,
-    seen: Arc<Mutex<Vec<(u64, Arc<Stream>)>>>,
+    seen: Seen,
 }
 
 impl Observer for Collect {

@@ -162,7 +162,7 @@ fn a_cut_recording_is_read_up_to_its_last_complete_chunk() {
     assert!(v["end_steps"].is_null());
     let got = v["messages"].as_u64().unwrap() as usize;
     assert!(
-        got > 0 && got < full.len() && got % 2 == 0,
+        got > 0 && got < full.len() && got.is_multiple_of(2),
         "{got} of {}",
         full.len()
     );
@@ -267,6 +267,8 @@ fn two_runs_give_identical_message_bytes_with_one_or_two_threads() {
 
 /// Starts a long run of the pair graph, flushing every step, and waits until
 /// its recording holds a few chunks.
+// The caller kills and waits for the child; if it never writes, the test fails.
+#[allow(clippy::zombie_processes)]
 fn start_long_run(out: &Path) -> std::process::Child {
     let child = ferroflow()
         .args([

@@ -219,26 +219,26 @@ impl ParamSpec {
 
     fn check_range(&self, x: f64) -> Result<(), String> {
         self.check_length(x)?;
-        if let Some(min) = self.min {
-            if (self.min_exclusive && x <= min) || (!self.min_exclusive && x < min) {
-                let op = if self.min_exclusive { ">" } else { ">=" };
-                return Err(format!(
-                    "parameter `{}` must be {op} {}, got {}",
-                    self.name,
-                    fmt_num(min),
-                    fmt_num(x)
-                ));
-            }
+        if let Some(min) = self.min
+            && ((self.min_exclusive && x <= min) || (!self.min_exclusive && x < min))
+        {
+            let op = if self.min_exclusive { ">" } else { ">=" };
+            return Err(format!(
+                "parameter `{}` must be {op} {}, got {}",
+                self.name,
+                fmt_num(min),
+                fmt_num(x)
+            ));
         }
-        if let Some(max) = self.max {
-            if x > max {
-                return Err(format!(
-                    "parameter `{}` must be <= {}, got {}",
-                    self.name,
-                    fmt_num(max),
-                    fmt_num(x)
-                ));
-            }
+        if let Some(max) = self.max
+            && x > max
+        {
+            return Err(format!(
+                "parameter `{}` must be <= {}, got {}",
+                self.name,
+                fmt_num(max),
+                fmt_num(x)
+            ));
         }
         Ok(())
     }

@@ -25,6 +25,9 @@ use crate::stream::Stream;
 /// Boxed error from an observer.
 pub type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
+/// One node's work in a level: its index, the node, and its inputs by port.
+type NodeJob<'a> = (usize, &'a mut Box<dyn Node>, Vec<Vec<Arc<Stream>>>);
+
 /// Why a run stopped early.
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
@@ -270,27 +273,26 @@ impl Engine {
                     .collect();
                 let out_dir = self.out_dir.as_deref();
                 let last = &last_run;
-                let run_one =
-                    |(i, node, inputs): &mut (usize, &mut Box<dyn Node>, Vec<Vec<Arc<Stream>>>)| {
-                        let g = &graph.nodes[*i];
-                        let _span = tracing::info_span!("node", node = %g.id, step).entered();
-                        let mut outputs = vec![None; g.info.outputs.len()];
-                        let elapsed = last[*i].map_or(dt, |l| (step - l) as f64 * dt);
-                        let mut ctx = ProcessContext {
-                            step,
-                            time,
-                            dt,
-                            elapsed,
-                            info: &g.info,
-                            params: &g.params,
-                            inputs: inputs.as_slice(),
-                            outputs: &mut outputs,
-                            out_dir,
-                        };
-                        let t0 = Instant::now();
-                        let r = node.process(&mut ctx);
-                        (r, outputs, t0.elapsed())
+                let run_one = |(i, node, inputs): &mut NodeJob<'_>| {
+                    let g = &graph.nodes[*i];
+                    let _span = tracing::info_span!("node", node = %g.id, step).entered();
+                    let mut outputs = vec![None; g.info.outputs.len()];
+                    let elapsed = last[*i].map_or(dt, |l| (step - l) as f64 * dt);
+                    let mut ctx = ProcessContext {
+                        step,
+                        time,
+                        dt,
+                        elapsed,
+                        info: &g.info,
+                        params: &g.params,
+                        inputs: inputs.as_slice(),
+                        outputs: &mut outputs,
+                        out_dir,
                     };
+                    let t0 = Instant::now();
+                    let r = node.process(&mut ctx);
+                    (r, outputs, t0.elapsed())
+                };
                 let results: Vec<_> = if work.len() > 1 {
                     work.par_iter_mut().map(run_one).collect()
                 } else {

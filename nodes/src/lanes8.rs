@@ -15,7 +15,7 @@ pub const PACK: [[i32; 8]; 256] = {
         let (mut n, mut l) = (0, 0);
         while l < 8 {
             if (m >> l) & 1 == 1 {
-                t[m][n] = l as i32;
+                t[m][n] = l;
                 n += 1;
             }
             l += 1;

@@ -276,23 +276,23 @@ impl Observer for Watch {
     ) -> Result<(), ferroflow_engine::run::BoxError> {
         let n = &graph.nodes[node];
         let kicked = self.layer.is_some_and(|l| t >= l.at - 1e-9);
-        if n.id.as_str() == "magnetization" && n.info.outputs[port].name == "m" && kicked {
-            if let (None, Some(m), Some(l)) = (self.magnetization, v.as_vector_field(), self.layer)
-            {
-                // The central half of the box in x and y, away from its rim.
-                let inside = |p: &glam::Vec3| {
-                    let d = (p.as_dvec3() - l.min) / l.size;
-                    (0.25..0.75).contains(&d.x) && (0.25..0.75).contains(&d.y)
-                };
-                let (sum, count) = self
-                    .last
-                    .iter()
-                    .zip(&m.values)
-                    .filter(|(p, _)| inside(p))
-                    .fold((0.0, 0usize), |(s, c), (_, m)| (s + m.z as f64, c + 1));
-                self.magnetization =
-                    Some((sum / count.max(1) as f64, n.params.f64("susceptibility")));
-            }
+        if n.id.as_str() == "magnetization"
+            && n.info.outputs[port].name == "m"
+            && kicked
+            && let (None, Some(m), Some(l)) = (self.magnetization, v.as_vector_field(), self.layer)
+        {
+            // The central half of the box in x and y, away from its rim.
+            let inside = |p: &glam::Vec3| {
+                let d = (p.as_dvec3() - l.min) / l.size;
+                (0.25..0.75).contains(&d.x) && (0.25..0.75).contains(&d.y)
+            };
+            let (sum, count) = self
+                .last
+                .iter()
+                .zip(&m.values)
+                .filter(|(p, _)| inside(p))
+                .fold((0.0, 0usize), |(s, c), (_, m)| (s + m.z as f64, c + 1));
+            self.magnetization = Some((sum / count.max(1) as f64, n.params.f64("susceptibility")));
         }
         if n.id.as_str() != "sph" {
             return Ok(());

@@ -405,10 +405,10 @@ impl Observer for Recorder {
         if step < self.from_step || !self.recorded[node][port] {
             return Ok(());
         }
-        if let Some(every) = graph.nodes[node].record_every {
-            if !every.due(step, graph.spec.clock.dt) {
-                return Ok(());
-            }
+        if let Some(every) = graph.nodes[node].record_every
+            && !every.due(step, graph.spec.clock.dt)
+        {
+            return Ok(());
         }
         self.send(Job::Message {
             node,

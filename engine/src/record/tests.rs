@@ -289,7 +289,7 @@ fn a_file_cut_mid_chunk_reads_up_to_its_last_complete_chunk() {
         assert!(got.len() <= full.len());
         cut_short += usize::from(got.len() < full.len());
         assert!(
-            got.len() % 4 == 0,
+            got.len().is_multiple_of(4),
             "cut at {frac}: a partial step ({} messages)",
             got.len()
         );

@@ -280,7 +280,7 @@ impl Every {
     /// Whether a node with this schedule runs at `step` (time `step * dt`).
     pub fn due(&self, step: u64, dt: f64) -> bool {
         match *self {
-            Every::Steps(n) => step % n == 0,
+            Every::Steps(n) => step.is_multiple_of(n),
             Every::Period(p) => {
                 if step == 0 {
                     return true;

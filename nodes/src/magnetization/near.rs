@@ -251,6 +251,11 @@ impl NearOperator {
         self.order.len()
     }
 
+    /// Whether it holds no particles.
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
     /// Pairs per particle (each pair counted in both rows, padding not).
     pub fn pairs_per_particle(&self) -> f64 {
         let pairs: usize = self
@@ -265,6 +270,8 @@ impl NearOperator {
 /// Writes to `cand` the sorted indices j ≠ t in `runs` closer than √`radius2`
 /// to particle t and their r² to `cand_r2`; returns how many. Both slices
 /// hold at least the runs' length plus 8.
+// `j` indexes the three coordinate arrays and is the candidate written.
+#[allow(clippy::needless_range_loop)]
 fn candidates(
     pos: &[Vec<f32>; 3],
     runs: &[(usize, usize)],

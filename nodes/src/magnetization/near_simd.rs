@@ -147,7 +147,7 @@ pub unsafe fn row_sum_avx2(
     at: &Positions<'_>,
 ) -> Vec3 {
     let len = cols.len();
-    assert!(len % 8 == 0 && factor.len() == len);
+    assert!(len.is_multiple_of(8) && factor.len() == len);
     let n = x4.len().min(at.rows.len());
     assert!(t < n);
     debug_assert!(cols.iter().all(|&j| (j as usize) < n));

@@ -509,7 +509,7 @@ mod tests {
             .collect();
         xs.extend((-30..=30).map(|e| 10f32.powi(e)));
         xs.extend((-30..=30).map(|e| 3.7 * 10f32.powi(e)));
-        while xs.len() % 8 != 0 {
+        while !xs.len().is_multiple_of(8) {
             xs.push(2.0);
         }
         let mut worst = 0.0f64;

@@ -251,6 +251,7 @@ fn apply(
 /// so are H's change N ΔM and the residual estimated after the step. That is
 /// small while ΔM is small against M (a warm start), and the next solve
 /// starts from an accurate F again.
+#[allow(clippy::too_many_arguments)]
 pub fn solve(
     sum: &mut DipoleSum,
     mut inner: Option<&mut DipoleSum>,

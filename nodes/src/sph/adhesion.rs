@@ -105,9 +105,6 @@ mod tests {
         let b0 = adhesion_coefficient(0.029, 0.0, 1210.0, 2e-3);
         let b90 = adhesion_coefficient(0.029, std::f64::consts::FRAC_PI_2, 1210.0, 2e-3);
         assert!(b0 > 0.0 && (b0 / b90 - 2.0).abs() < 1e-9);
-        assert_eq!(
-            adhesion_coefficient(0.029, std::f64::consts::PI, 1210.0, 2e-3).abs() < 1e-12 * b0,
-            true
-        );
+        assert!(adhesion_coefficient(0.029, std::f64::consts::PI, 1210.0, 2e-3).abs() < 1e-12 * b0);
     }
 }

@@ -12,6 +12,9 @@ use glam::{DVec3, Vec3};
 use half::f16;
 use rayon::prelude::*;
 
+/// Index ranges (rank runs or wall ranges) of a cell's neighbourhood.
+type Ranges<'a> = &'a [(u32, u32)];
+
 use super::forces::VISCOSITY_EPS;
 use super::kernel::CubicSpline;
 use super::simd::{self, Lanes};
@@ -915,7 +918,7 @@ impl Around {
 
     /// The rank runs and wall ranges around cell `c` (found by [`Around::update`]).
     #[inline(always)]
-    fn of(&self, c: u32) -> (&[(u32, u32)], &[(u32, u32)]) {
+    fn of(&self, c: u32) -> (Ranges<'_>, Ranges<'_>) {
         let e = self.at[c as usize];
         assert!(
             e != 0,
@@ -1390,11 +1393,7 @@ mod tests {
             .into_iter()
             .filter(|&i| {
                 #[cfg(target_arch = "x86_64")]
-                return match (i, simd::isa()) {
-                    (_, Isa::Avx512) => true,
-                    (Isa::Avx2, Isa::Avx2) => true,
-                    _ => false,
-                };
+                return matches!((i, simd::isa()), (_, Isa::Avx512) | (Isa::Avx2, Isa::Avx2));
                 #[cfg(not(target_arch = "x86_64"))]
                 return false;
             })
@@ -1523,6 +1522,8 @@ mod tests {
     }
 
     #[test]
+    // `i` is a particle index, the lists' key as well as `local`'s.
+    #[allow(clippy::needless_range_loop)]
     fn lists_match_brute_force() {
         let mut rnd = lcg(12345);
         let x: Vec<Vec3> = (0..3000).map(|_| Vec3::new(rnd(), rnd(), rnd())).collect();

@@ -136,6 +136,11 @@ const Q_MIN: usize = 32;
 /// On the lattice layer the order-6 M2L sets the error (θ = 0.22 with θ_L
 /// 0.55: 9.3e-4; with 0.45: 3.5e-4), on a settled layer the quadrupole M2P
 /// (1.6e-3 either way), so the default θ = 0.22 keeps θ_L = 0.45.
+/// Measured 2026-12-22 with 2.4 instead (recorded heaped step of the
+/// coupled bench, θ 0.25, so θ_L 0.6): multipoles per target 284 → 204, M2L
+/// per group 101 → 80, one evaluation −10 % (8 alternated pairs), error
+/// 2.52 → 2.63e-3; but on a lattice layer (64 × 64 × 10 at 1 mm) θ 0.22
+/// 3.2 → 6.8e-4 and θ 0.25 1.0 → 2.1e-3: kept at 2.05.
 const THETA_L_PER_THETA: f32 = 2.05;
 /// Largest M2L opening angle by default (beyond it the order-6 expansions
 /// lose accuracy quickly: θ = 0.5 on the lattice layer of 40,960 gives

@@ -31,12 +31,7 @@ pub fn isa() -> Isa {
     *ON.get_or_init(|| {
         let best = detected();
         let default = preferred();
-        let asked = if std::env::var_os("FERROFLOW_SPH_SCALAR").is_some() {
-            Some("scalar".to_string())
-        } else {
-            std::env::var("FERROFLOW_ISA").ok()
-        };
-        let Some(asked) = asked else { return default };
+        let Some(asked) = asked() else { return default };
         let want = match asked.trim().to_ascii_lowercase().as_str() {
             "scalar" => Some(Isa::Scalar),
             "avx2" => Some(Isa::Avx2),
@@ -69,11 +64,17 @@ pub fn isa() -> Isa {
 /// against 14.9–15.6.
 pub fn isa_wide() -> Isa {
     static ON: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| {
-        let asked = std::env::var_os("FERROFLOW_ISA").is_some()
-            || std::env::var_os("FERROFLOW_SPH_SCALAR").is_some();
-        if asked { isa() } else { detected() }
-    })
+    *ON.get_or_init(|| if asked().is_some() { isa() } else { detected() })
+}
+
+/// The set the environment asks for: `FERROFLOW_SPH_SCALAR` (any value)
+/// means `scalar`, else `FERROFLOW_ISA` as given.
+fn asked() -> Option<String> {
+    if std::env::var_os("FERROFLOW_SPH_SCALAR").is_some() {
+        Some("scalar".to_string())
+    } else {
+        std::env::var("FERROFLOW_ISA").ok()
+    }
 }
 
 /// The loops that run fastest on this CPU: the widest set it runs, except

@@ -149,7 +149,7 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
 
 /// [`p2p`] for sources `lo..hi` that are all at least `h` (m) from every
 /// target: the same field, without the smoothed branch where that saves work
-/// (AVX2; elsewhere it is [`p2p`]). Far pairs get the same arithmetic from
+/// (AVX2 and AVX-512; the portable loop is [`p2p`]). Far pairs get the same arithmetic from
 /// either, so which one the tree calls changes no result.
 pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
     match isa_wide() {
@@ -165,8 +165,9 @@ pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize
 
 /// [`p2p_far`] for sources that were at least `h` from every target when
 /// the tree was built, but have moved since (a kept tree): a pair that has
-/// come within `h` takes the smoothed factor, as [`p2p`] gives it (AVX2: the
-/// smoothed branch only for the 8 pairs that hold one; elsewhere [`p2p`]).
+/// come within `h` takes the smoothed factor, as [`p2p`] gives it (AVX2 and
+/// AVX-512: the smoothed branch only for a source with such a pair in the
+/// 8 lanes or the block; the portable loop is [`p2p`]).
 pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
     match isa_wide() {
         #[cfg(target_arch = "x86_64")]

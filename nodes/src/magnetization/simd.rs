@@ -174,6 +174,39 @@ pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usi
     p2p_avx512_impl::<false, true>(t, acc, s, lo, hi, h)
 }
 
+/// With z = 2/R from the twice-rsqrt steps, 1/R² = z²/4 and 1/R⁵ = z⁵/32:
+/// the powers of two and the constant factors of the M2P go into the
+/// cell's moments, S' = (15/128) S, so that R·S'·R z² = (15 R·S·R/R²)/32,
+/// D/32 and 3D/32; then f' = f/32 is linear in them and 4πH = z⁵ f'. As
+/// (c, D/32, 3D/32, S' as xx yy zz xy xz yz, −3 tr S/32, 0).
+fn folded(c: &Multipole) -> [f32; 17] {
+    let f = 15.0 / 128.0;
+    let k3 = 3.0 / 32.0;
+    let tr = c.s[0] + c.s[1] + c.s[2];
+    [
+        c.c[0],
+        c.c[1],
+        c.c[2],
+        c.d[0] / 32.0,
+        c.d[1] / 32.0,
+        c.d[2] / 32.0,
+        c.d[0] * k3,
+        c.d[1] * k3,
+        c.d[2] * k3,
+        c.s[0] * f,
+        c.s[1] * f,
+        c.s[2] * f,
+        c.s[3] * f,
+        c.s[4] * f,
+        c.s[5] * f,
+        -k3 * tr,
+        0.0,
+    ]
+}
+
+/// The factor of S'R in the folded M2P: 6 S R/32 = 1.6 S' R.
+const SIX_FOLDED: f32 = 6.0 * 128.0 / (15.0 * 32.0);
+
 /// AVX-512 [`super::kernel::m2p`]: the arithmetic of [`m2p_avx2`] (constant
 /// factors folded into each cell's moments, 1/R from
 /// [`twice_rsqrt_avx512`]) on 16 lanes, all of a block's targets and sums
@@ -183,9 +216,7 @@ pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usi
 #[target_feature(enable = "avx512f")]
 pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
     let s = _mm512_set1_ps;
-    let f = 15.0 / 128.0;
-    // 6 S R/32 = 1.6 S' R.
-    let six = s(6.0 * 128.0 / (15.0 * 32.0));
+    let six = s(SIX_FOLDED);
     let groups = t.len.div_ceil(16);
     let mut tx = [_mm512_setzero_ps(); HALF];
     let mut ty = tx;
@@ -202,15 +233,13 @@ pub fn m2p(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
         az[i] = ld!(acc.z, i);
     }
     for c in cells {
-        // With z = 2/R: 1/R² = z²/4 and 1/R⁵ = z⁵/32; S' = (15/128) S, so
-        // that R·S'·R z² = (15 R·S·R/R²)/32; D/32 and 3D/32 (see `m2p_avx2`).
-        let (cx, cy, cz) = (s(c.c[0]), s(c.c[1]), s(c.c[2]));
-        let (d32x, d32y, d32z) = (s(c.d[0] / 32.0), s(c.d[1] / 32.0), s(c.d[2] / 32.0));
-        let k3 = 3.0 / 32.0;
-        let (d3x, d3y, d3z) = (s(c.d[0] * k3), s(c.d[1] * k3), s(c.d[2] * k3));
-        let (sxx, syy, szz) = (s(c.s[0] * f), s(c.s[1] * f), s(c.s[2] * f));
-        let (sxy, sxz, syz) = (s(c.s[3] * f), s(c.s[4] * f), s(c.s[5] * f));
-        let tr = s(-k3 * (c.s[0] + c.s[1] + c.s[2]));
+        let p = folded(c);
+        let (cx, cy, cz) = (s(p[0]), s(p[1]), s(p[2]));
+        let (d32x, d32y, d32z) = (s(p[3]), s(p[4]), s(p[5]));
+        let (d3x, d3y, d3z) = (s(p[6]), s(p[7]), s(p[8]));
+        let (sxx, syy, szz) = (s(p[9]), s(p[10]), s(p[11]));
+        let (sxy, sxz, syz) = (s(p[12]), s(p[13]), s(p[14]));
+        let tr = s(p[15]);
         for i in 0..groups {
             let rx = _mm512_sub_ps(tx[i], cx);
             let ry = _mm512_sub_ps(ty[i], cy);
@@ -399,36 +428,12 @@ pub fn m2p_avx2(t: &TargetBlock, acc: &mut Acc, cells: &[Multipole]) {
     /// Cells prepared per chunk (on the stack, 4.4 KB).
     const CHUNK: usize = 64;
     let s = _mm256_set1_ps;
-    let f = 15.0 / 128.0;
-    // 6 S R/32 = 1.6 S' R.
-    let six = s(6.0 * 128.0 / (15.0 * 32.0));
+    let six = s(SIX_FOLDED);
     let mut prep = [[0.0f32; 17]; CHUNK];
     for chunk in cells.chunks(CHUNK) {
-        // With z = 2/R from `twice_rsqrt_avx2`: 1/R² = z²/4 and 1/R⁵ = z⁵/32.
-        // The powers of two and the constant factors go into the cell's
-        // moments: S' = (15/128) S, so that R·S'·R z² = (15 R·S·R/R²)/32; D/32
-        // and 3D/32; then f' = f/32 is linear in them and 4πH = z⁵ f'.
+        // The cells' moments with the constant factors folded in.
         for (p, c) in prep.iter_mut().zip(chunk) {
-            let tr = c.s[0] + c.s[1] + c.s[2];
-            *p = [
-                c.c[0],
-                c.c[1],
-                c.c[2],
-                c.d[0] / 32.0,
-                c.d[1] / 32.0,
-                c.d[2] / 32.0,
-                c.d[0] * (3.0 / 32.0),
-                c.d[1] * (3.0 / 32.0),
-                c.d[2] * (3.0 / 32.0),
-                c.s[0] * f,
-                c.s[1] * f,
-                c.s[2] * f,
-                c.s[3] * f,
-                c.s[4] * f,
-                c.s[5] * f,
-                -(3.0 / 32.0) * tr,
-                0.0,
-            ];
+            *p = folded(c);
         }
         // One 8-lane group at a time over the chunk, so that its targets and
         // sums stay in registers; each lane still sums the cells in order.

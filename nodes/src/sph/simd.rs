@@ -2261,23 +2261,7 @@ pub(crate) mod avx2 {
         j: &[usize; 8],
     ) -> (__m256, __m256, __m256, __m256) {
         // SAFETY: as the caller promises.
-        unsafe {
-            let row = |l: usize| _mm_loadu_ps(p.add(stride * j[l]));
-            let r0 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(0)), row(4));
-            let r1 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(1)), row(5));
-            let r2 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(2)), row(6));
-            let r3 = _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(row(3)), row(7));
-            let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(r0, r1));
-            let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(r0, r1));
-            let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(r2, r3));
-            let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(r2, r3));
-            (
-                _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2)),
-                _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2)),
-                _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3)),
-                _mm256_castpd_ps(_mm256_unpackhi_pd(t1, t3)),
-            )
-        }
+        unsafe { crate::lanes8::transpose_rows4(|l| _mm_loadu_ps(p.add(stride * j[l]))) }
     }
 
     /// The pair sums of `forces::integrate_forces`' full loop (viscosity,

@@ -37,7 +37,8 @@ nodes:
       law: langevin             # M = Ms L(3 χ0 H / Ms)
       susceptibility: 1.5       # χ0
       saturation: 30000         # A/m
-      theta: 0.25               # tree opening angle (default 0.22): H within 7e-4 of the direct solve on the heaped layer (BENCHMARKS.md, issue 19)
+      theta: 0.25               # tree opening angle (default 0.22): H within 8e-4 of the direct solve on the heaped layer (BENCHMARKS.md, issue 19)
+      m2l_theta: 0.6            # cell–cell expansions at 2.4 θ (default 2.05 θ): 3 % off the coupled step, as accurate once the fluid heaps
     inputs: { particles: sph/particles, h0: [magnet/h0] }
     record: { every: 1/30s }
 

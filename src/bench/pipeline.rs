@@ -22,10 +22,10 @@
 //! 3 steps start the solve cold and are not timed: a run of 3 or fewer has
 //! NaN for its times) and `FF_CHECKS` (e.g. `140,141,142`) the steps
 //! checked; a value that does not parse is an error. The magnetization node
-//! takes the parameters of graphs/ferrofluid.yaml (`theta: 0.25`); for
-//! tuning, `FF_MAG_PARAMS` adds parameters to it (YAML flow mapping
-//! entries, e.g. `theta: 0.22, inner_theta: 0.6`; a `theta` there replaces
-//! the graph's).
+//! takes the parameters of graphs/ferrofluid.yaml (`theta`, `m2l_theta`
+//! read from it); for tuning, `FF_MAG_PARAMS` adds parameters to it (YAML
+//! flow mapping entries, e.g. `theta: 0.22, inner_theta: 0.6`; a key there
+//! replaces the graph's).
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -343,16 +343,38 @@ fn mag_extra() -> String {
     mag_params(&extra)
 }
 
-/// The magnetization parameters the bench adds to [`GRAPH`]: those of
-/// graphs/ferrofluid.yaml (`theta: 0.25`) and `extra` (YAML flow mapping
-/// entries), whose `theta` replaces the graph's.
+/// The tree parameters of graphs/ferrofluid.yaml's magnetization that the
+/// bench takes (the rest of [`GRAPH`]'s magnetization is the graph's too).
+const GRAPH_TREE_PARAMS: [&str; 2] = ["theta", "m2l_theta"];
+
+/// Those of [`GRAPH_TREE_PARAMS`] that graphs/ferrofluid.yaml sets, as
+/// (name, value).
+fn graph_tree_params() -> Vec<(&'static str, f64)> {
+    let g: serde_yaml::Value = serde_yaml::from_str(include_str!("../../graphs/ferrofluid.yaml"))
+        .expect("graphs/ferrofluid.yaml is YAML (its own tests parse it)");
+    let node = g["nodes"]
+        .as_sequence()
+        .and_then(|n| n.iter().find(|n| n["id"] == "magnetization"));
+    GRAPH_TREE_PARAMS
+        .iter()
+        .filter_map(|&k| Some((k, node?["params"][k].as_f64()?)))
+        .collect()
+}
+
+/// The magnetization parameters the bench adds to [`GRAPH`]: the tree
+/// parameters of graphs/ferrofluid.yaml and `extra` (YAML flow mapping
+/// entries), whose keys replace the graph's.
 fn mag_params(extra: &str) -> String {
-    let mut out = String::new();
-    let sets_theta = extra
+    let given: Vec<&str> = extra
         .split(',')
-        .any(|e| e.trim_start().starts_with("theta:"));
-    if !sets_theta {
-        out.push_str(", theta: 0.25");
+        .filter_map(|e| e.split_once(':'))
+        .map(|(k, _)| k.trim())
+        .collect();
+    let mut out = String::new();
+    for (k, v) in graph_tree_params() {
+        if !given.contains(&k) {
+            out.push_str(&format!(", {k}: {v}"));
+        }
     }
     if !extra.trim().is_empty() {
         out.push_str(", ");
@@ -366,17 +388,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn bench_takes_the_default_graphs_opening_angle_unless_told_otherwise() {
-        assert_eq!(mag_params(""), ", theta: 0.25");
-        assert_eq!(
-            mag_params("inner_theta: 0.6"),
-            ", theta: 0.25, inner_theta: 0.6"
-        );
-        assert_eq!(
-            mag_params("inner_theta: 0.6, theta: 0.22"),
-            ", inner_theta: 0.6, theta: 0.22"
-        );
-        // The same θ as the graph whose coupled step this bench measures.
+    fn bench_takes_the_default_graphs_tree_parameters_unless_told_otherwise() {
         let g: serde_yaml::Value =
             serde_yaml::from_str(include_str!("../../graphs/ferrofluid.yaml")).unwrap();
         let node = g["nodes"]
@@ -385,6 +397,25 @@ mod tests {
             .iter()
             .find(|n| n["id"] == "magnetization")
             .unwrap();
-        assert_eq!(node["params"]["theta"].as_f64(), Some(0.25));
+        let (theta, m2l) = (
+            node["params"]["theta"].as_f64().unwrap(),
+            node["params"]["m2l_theta"].as_f64().unwrap(),
+        );
+        assert_eq!(
+            mag_params(""),
+            format!(", theta: {theta}, m2l_theta: {m2l}")
+        );
+        assert_eq!(
+            mag_params("inner_theta: 0.6"),
+            format!(", theta: {theta}, m2l_theta: {m2l}, inner_theta: 0.6")
+        );
+        assert_eq!(
+            mag_params("inner_theta: 0.6, theta: 0.22"),
+            format!(", m2l_theta: {m2l}, inner_theta: 0.6, theta: 0.22")
+        );
+        assert_eq!(
+            mag_params(" m2l_theta: 0.5,theta: 0.3"),
+            ",  m2l_theta: 0.5,theta: 0.3"
+        );
     }
 }

@@ -66,14 +66,15 @@ struct MagnetizationNode {
 const PHASES: [&str; 5] = ["trees", "near", "field", "products", "other"];
 
 /// Keeps the sum in `slot`, moved to `positions`, while it was built for
-/// these particles with this smoothing, method and M2L cap and none has moved
-/// `rebuild_at` (m) since; else builds it anew. Returns whether it built.
+/// these particles with this smoothing, method and M2L opening angle and
+/// none has moved `rebuild_at` (m) since; else builds it anew. Returns
+/// whether it built.
 fn keep_or_build(
     slot: &mut Option<DipoleSum>,
     positions: &[Vec3],
     h: f32,
     method: Method,
-    m2l_cap: f32,
+    m2l_theta: f32,
     rebuild_at: f32,
 ) -> bool {
     let moved = match slot {
@@ -81,7 +82,7 @@ fn keep_or_build(
             if s.len() == positions.len()
                 && s.smoothing() == h
                 && s.method() == method
-                && s.m2l_cap() == m2l_cap =>
+                && s.m2l_theta() == m2l_theta =>
         {
             s.move_to(positions)
         }
@@ -89,13 +90,14 @@ fn keep_or_build(
     };
     let rebuild = !(moved <= rebuild_at);
     if rebuild {
-        *slot = Some(DipoleSum::with_m2l_cap(positions, h, method, m2l_cap));
+        *slot = Some(DipoleSum::with_m2l_theta(positions, h, method, m2l_theta));
     }
     rebuild
 }
 
 /// The cap on the M2L opening angle of the solve's cheaper tree (the
-/// accurate one keeps [`tree::THETA_L_MAX`], 0.6). The CG products only need
+/// accurate one's is [`tree::THETA_L_MAX`], 0.6, unless `m2l_theta` sets its
+/// angle). The CG products only need
 /// the correction's field to a few per cent, so the cell–cell expansions may
 /// take more of the work from the per-block multipoles: at `inner_theta` 0.5
 /// on the settled layer of the coupled bench (40,960 particles), θ_L 0.8
@@ -206,14 +208,12 @@ impl Node for MagnetizationNode {
         let method = method_from(p);
         let positions = &particles.positions;
         let trees = std::time::Instant::now();
-        let rebuilt = keep_or_build(
-            &mut self.sum,
-            positions,
-            h,
-            method,
-            tree::THETA_L_MAX,
-            rebuild_at,
-        );
+        let m2l_theta = match method {
+            _ if p.has("m2l_theta") => p.f64("m2l_theta") as f32,
+            Method::Tree { theta, .. } => tree::default_m2l_theta(theta, tree::THETA_L_MAX),
+            Method::Direct => tree::THETA_L_MAX,
+        };
+        let rebuilt = keep_or_build(&mut self.sum, positions, h, method, m2l_theta, rebuild_at);
         // The CG products of the solve take a cheaper tree (defect correction).
         let inner_method = match method {
             Method::Tree { theta, leaf_size } if p.f64("inner_theta") as f32 > theta => {
@@ -225,10 +225,11 @@ impl Node for MagnetizationNode {
             _ => None,
         };
         match inner_method {
-            Some(m) => {
-                _ = keep_or_build(&mut self.inner, positions, h, m, INNER_M2L_CAP, rebuild_at)
+            Some(m @ Method::Tree { theta, .. }) => {
+                let m2l_theta = tree::default_m2l_theta(theta, INNER_M2L_CAP);
+                _ = keep_or_build(&mut self.inner, positions, h, m, m2l_theta, rebuild_at)
             }
-            None => self.inner = None,
+            _ => self.inner = None,
         }
         let trees_s = trees.elapsed().as_secs_f64();
         let sum = self.sum.as_mut().expect("built above");
@@ -366,7 +367,8 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("particle_volume", "m³", 0.0, "volume V of one particle (default: the particles' spacing³)").positive().optional(),
         ParamSpec::float("smoothing", "", 1.5, "near-field smoothing radius h as a multiple of V^(1/3); exact dipole field beyond h").positive().constant(),
         ParamSpec::choice("method", &["tree", "direct"], "tree", "dipole sum: octree with cell–cell (FMM) far field and Barnes–Hut near field (O(N)), or direct (N², the reference)").constant(),
-        ParamSpec::float("theta", "", 0.22, "opening angle of the tree, the accuracy parameter: a cell of radius b is used as a multipole at distance d from a block when b < θ d, and expanded about a target cell when the two radii add to less than min(2.05 θ, 0.6) d; relative RMS error of the dipole sum ≈ 0.1·θ³ (below 0.15·θ³; at 0.22: 3.5e-4 on a lattice layer, 1.6e-3 on a settled heap, where H, the sum plus the sources' field, is within 5e-4)").positive().max(1.0).constant(),
+        ParamSpec::float("theta", "", 0.22, "opening angle of the tree, the accuracy parameter: a cell of radius b is used as a multipole at distance d from a block when b < θ d, and expanded about a target cell when the two radii add to less than min(2.05 θ, 0.6) d (see `m2l_theta`); relative RMS error of the dipole sum ≈ 0.1·θ³ (below 0.15·θ³; at 0.22: 3.5e-4 on a lattice layer, 1.6e-3 on a settled heap, where H, the sum plus the sources' field, is within 5e-4)").positive().max(1.0).constant(),
+        ParamSpec::float("m2l_theta", "", 0.6, "opening angle θ_L of the accurate tree's cell–cell (order-6) expansions: a cell is expanded about a target cell when the two radii add to less than θ_L d (default min(2.05 θ, 0.6)); larger takes work from the per-block quadrupoles: at θ 0.25, 0.6 instead of 0.51 takes 3 % off the coupled bench's magnetization (40,960 particles, H within 7.4–7.8e-4 of the direct solve once heaped, 6.7–8.2e-4 with 0.51), but on a regular lattice doubles the sum's error (2.1e-3 against 1.0e-3)").positive().max(0.9).optional().constant(),
         ParamSpec::int("leaf_size", "", 24, "most particles in an octree leaf (24: cheapest on a settled layer; leaves are summed directly or as one multipole)").min(1.0).max(4096.0),
         ParamSpec::float("inner_theta", "", 0.5, "opening angle of the cheaper tree that the solve's CG products use, only the residual at each Newton step using the accurate one (defect correction: the correction is off by that tree's error, ~2e-2 at 0.5, times its own small size; its cell–cell expansions are accepted up to θ_L = min(2.05 θ, 0.8)); at or below `theta`, every product uses the accurate tree").min(0.0).max(1.0).constant(),
         ParamSpec::float("rebuild_distance", "", 0.75, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),

@@ -77,6 +77,40 @@ fn langevin_sphere_satisfies_the_saturating_law_with_its_demagnetizing_field() {
     let _ = Law::Linear { chi: 1.0 };
 }
 
+/// `m2l_theta` widens the accurate tree's cell–cell expansions (fewer
+/// per-block multipoles), the sphere's magnetization unchanged;
+/// past 0.9 it is refused where it is written.
+#[test]
+fn m2l_theta_moves_the_trees_work_and_is_bounded() {
+    let h0 = 1e4;
+    let load = |extra: &str| {
+        let out = run_graph(
+            &sphere_graph(&format!("susceptibility: 1.0, theta: 0.25{extra}"), h0),
+            1,
+        )
+        .unwrap();
+        let metrics = out["mag/metrics"].as_metrics().unwrap().clone();
+        let m = mean(&field(&out, "mag/m").values).z;
+        (metrics, m)
+    };
+    let (by_default, m_default) = load("");
+    let (wide, m_wide) = load(", m2l_theta: 0.6");
+    let get = |m: &ferroflow_engine::prelude::Metrics, k: &str| m.get(k).unwrap();
+    assert!(
+        get(&wide, "multipoles_per_particle") < 0.9 * get(&by_default, "multipoles_per_particle"),
+        "default {by_default:?}\nm2l_theta 0.6 {wide:?}"
+    );
+    assert!(
+        (m_wide / m_default - 1.0).abs() < 1e-3,
+        "mean M {m_wide} vs {m_default}"
+    );
+    let e = run_graph(&sphere_graph("m2l_theta: 0.95", h0), 1).unwrap_err();
+    assert!(
+        e.contains("m2l_theta") && e.contains("0.9") && e.contains("test.yaml:7"),
+        "{e}"
+    );
+}
+
 #[test]
 fn negative_susceptibility_and_zero_volume_are_refused_before_the_first_step() {
     let e = run_graph(&sphere_graph("susceptibility: -1.0", 1e4), 1).unwrap_err();

@@ -132,7 +132,8 @@ const GROUP: usize = 128;
 /// target (their few M2P evaluations are cheaper than an M2L).
 const Q_MIN: usize = 32;
 /// The M2L opening angle relative to θ: a cell is expanded about a target
-/// when r_target + r_cell < θ_L · distance, θ_L = min(2.05 θ, [`THETA_L_MAX`]).
+/// when r_target + r_cell < θ_L · distance, by default θ_L = min(2.05 θ,
+/// [`THETA_L_MAX`]) ([`default_m2l_theta`]; the node's `m2l_theta` sets it).
 /// On the lattice layer the order-6 M2L sets the error (θ = 0.22 with θ_L
 /// 0.55: 9.3e-4; with 0.45: 3.5e-4), on a settled layer the quadrupole M2P
 /// (1.6e-3 either way), so the default θ = 0.22 keeps θ_L = 0.45.
@@ -140,13 +141,20 @@ const Q_MIN: usize = 32;
 /// coupled bench, θ 0.25, so θ_L 0.6): multipoles per target 284 → 204, M2L
 /// per group 101 → 80, one evaluation −10 % (8 alternated pairs), error
 /// 2.52 → 2.63e-3; but on a lattice layer (64 × 64 × 10 at 1 mm) θ 0.22
-/// 3.2 → 6.8e-4 and θ 0.25 1.0 → 2.1e-3: kept at 2.05.
+/// 3.2 → 6.8e-4 and θ 0.25 1.0 → 2.1e-3: the default stays 2.05, and the
+/// coupled graphs, which heap at once, set θ_L 0.6 (BENCHMARKS.md).
 const THETA_L_PER_THETA: f32 = 2.05;
 /// Largest M2L opening angle by default (beyond it the order-6 expansions
 /// lose accuracy quickly: θ = 0.5 on the lattice layer of 40,960 gives
 /// 5.6e-3 with 0.6, 2.5e-2 with 0.8). A rough sum may take a larger one
-/// ([`DipoleSum::with_m2l_cap`]).
+/// ([`DipoleSum::with_m2l_theta`]).
 pub const THETA_L_MAX: f32 = 0.6;
+
+/// The default M2L opening angle of a tree of opening angle `theta`:
+/// min([`THETA_L_PER_THETA`] θ, `cap`).
+pub fn default_m2l_theta(theta: f32, cap: f32) -> f32 {
+    (theta * THETA_L_PER_THETA).min(cap)
+}
 
 /// A block's direct ranges (near, distant) and multipole cells, while building.
 type BlockLists = (Vec<(u32, u32)>, Vec<(u32, u32)>, Vec<u32>);
@@ -185,8 +193,8 @@ pub struct DipoleSum {
     scratch: Vec<Vec3>,
     /// Sorted positions at the build, for [`DipoleSum::move_to`].
     built: Vec<Vec3>,
-    /// The cap on the M2L opening angle θ_L.
-    m2l_cap: f32,
+    /// The M2L opening angle θ_L (of a tree method).
+    m2l_theta: f32,
     /// Whether [`DipoleSum::move_to`] has moved a particle since the build.
     moved: bool,
 }
@@ -208,14 +216,21 @@ fn morton(x: u32, y: u32, z: u32) -> u64 {
 impl DipoleSum {
     /// Prepares the sum for `positions` (m), smoothing radius `h` (m).
     pub fn new(positions: &[Vec3], h: f32, method: Method) -> Self {
-        Self::with_m2l_cap(positions, h, method, THETA_L_MAX)
+        let theta_l = match method {
+            Method::Tree { theta, .. } => default_m2l_theta(theta, THETA_L_MAX),
+            Method::Direct => THETA_L_MAX,
+        };
+        Self::with_m2l_theta(positions, h, method, theta_l)
     }
 
-    /// [`DipoleSum::new`] with the M2L opening angle θ_L = min(2.05 θ, `cap`)
-    /// instead of min(2.05 θ, [`THETA_L_MAX`]); `cap` in (0, 1) (the
-    /// expansions diverge as the radii's sum reaches the distance).
-    pub fn with_m2l_cap(positions: &[Vec3], h: f32, method: Method, cap: f32) -> Self {
-        assert!(cap > 0.0 && cap < 1.0, "M2L cap {cap} outside (0, 1)");
+    /// [`DipoleSum::new`] with the M2L opening angle `theta_l` in (0, 1)
+    /// (the expansions diverge as the radii's sum reaches the distance)
+    /// instead of [`default_m2l_theta`] (θ, [`THETA_L_MAX`]).
+    pub fn with_m2l_theta(positions: &[Vec3], h: f32, method: Method, theta_l: f32) -> Self {
+        assert!(
+            theta_l > 0.0 && theta_l < 1.0,
+            "M2L opening angle {theta_l} outside (0, 1)"
+        );
         let n = positions.len();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut codes = vec![0u64; n];
@@ -274,13 +289,13 @@ impl DipoleSum {
             locals: Vec::new(),
             scratch: vec![Vec3::ZERO; n],
             built,
-            m2l_cap: cap,
+            m2l_theta: theta_l,
             moved: false,
         };
         match method {
             Method::Tree { theta, leaf_size } if n > 0 => {
                 s.build_tree(&sorted_codes, leaf_size.max(1));
-                let candidates = s.build_groups((theta * THETA_L_PER_THETA).min(cap));
+                let candidates = s.build_groups(theta_l);
                 s.build_lists(theta, &candidates);
             }
             _ => {
@@ -338,9 +353,9 @@ impl DipoleSum {
         self.method
     }
 
-    /// The cap on the M2L opening angle ([`DipoleSum::with_m2l_cap`]).
-    pub fn m2l_cap(&self) -> f32 {
-        self.m2l_cap
+    /// The M2L opening angle θ_L ([`DipoleSum::with_m2l_theta`]).
+    pub fn m2l_theta(&self) -> f32 {
+        self.m2l_theta
     }
 
     /// Number of particles.

@@ -146,3 +146,43 @@ fn moved_tree_keeps_its_accuracy_for_small_moves_and_loses_it_for_large() {
     let (kept, fresh) = error_after(2e-3);
     assert!(kept > 3.0 * fresh, "2 mm: kept {kept} vs fresh {fresh}");
 }
+
+/// An explicit M2L opening angle equal to the default rule builds the same
+/// sum (same bits); a wider one moves work from the per-block multipoles to
+/// larger cells' expansions and stays within the documented accuracy.
+#[test]
+fn wider_m2l_angle_takes_multipoles_into_expansions_at_the_same_accuracy() {
+    let (pos, m) = cloud(6000, 11);
+    let h = 0.001;
+    let method = Method::Tree {
+        theta: 0.25,
+        leaf_size: 16,
+    };
+    let mut reference = vec![Vec3::ZERO; pos.len()];
+    DipoleSum::new(&pos, h, Method::Direct).field(&m, &mut reference);
+    let mut by_default = DipoleSum::new(&pos, h, method);
+    let default_l = default_m2l_theta(0.25, THETA_L_MAX);
+    assert_eq!(by_default.m2l_theta(), default_l);
+    let mut same = DipoleSum::with_m2l_theta(&pos, h, method, default_l);
+    let mut wide = DipoleSum::with_m2l_theta(&pos, h, method, 0.6);
+    let field = |s: &mut DipoleSum| {
+        let mut out = vec![Vec3::ZERO; pos.len()];
+        s.field(&m, &mut out);
+        out
+    };
+    let (a, b, c) = (field(&mut by_default), field(&mut same), field(&mut wide));
+    assert_eq!(a, b);
+    let (cd, cw) = (by_default.interaction_counts(), wide.interaction_counts());
+    // (Fewer M2L too: larger cells are expanded, higher up.)
+    assert!(
+        cw.multipoles_per_target < 0.9 * cd.multipoles_per_target
+            && cw.direct_per_target <= cd.direct_per_target,
+        "θ_L {default_l}: {cd:?}; 0.6: {cw:?}"
+    );
+    let (ed, ew) = (rms_rel(&a, &reference), rms_rel(&c, &reference));
+    let bound = 0.15 * 0.25f64.powi(3);
+    assert!(
+        ed < bound && ew < bound,
+        "errors {ed:e} (θ_L {default_l}), {ew:e} (0.6) against {bound:e}"
+    );
+}

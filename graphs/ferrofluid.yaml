@@ -38,7 +38,8 @@ nodes:
       susceptibility: 1.5       # χ0
       saturation: 30000         # A/m
       theta: 0.25               # tree opening angle (default 0.22): H within 8e-4 of the direct solve on the heaped layer (BENCHMARKS.md, issue 19)
-      m2l_theta: 0.6            # cell–cell expansions at 2.4 θ (default 2.05 θ): 3 % off the coupled step, as accurate once the fluid heaps
+      m2l_theta: 0.6            # cell–cell expansions at 2.4 θ (default 2.05 θ): 3 % off the magnetization, as accurate once the fluid heaps
+      rebuild_distance: 1.0     # spacings a particle may move before the trees are rebuilt (default 0.75): once heaped (the coupled bench, 40,960) half the rebuilds, 6 % off the magnetization, H within 8.3e-4; here no change
     inputs: { particles: sph/particles, h0: [magnet/h0] }
     record: { every: 1/30s }
 

@@ -22,8 +22,8 @@
 //! 3 steps start the solve cold and are not timed: a run of 3 or fewer has
 //! NaN for its times) and `FF_CHECKS` (e.g. `140,141,142`) the steps
 //! checked; a value that does not parse is an error. The magnetization node
-//! takes the parameters of graphs/ferrofluid.yaml (`theta`, `m2l_theta`
-//! read from it); for tuning, `FF_MAG_PARAMS` adds parameters to it (YAML
+//! takes the parameters of graphs/ferrofluid.yaml (`theta`, `m2l_theta`,
+//! `rebuild_distance` read from it); for tuning, `FF_MAG_PARAMS` adds parameters to it (YAML
 //! flow mapping entries, e.g. `theta: 0.22, inner_theta: 0.6`; a key there
 //! replaces the graph's).
 
@@ -345,7 +345,7 @@ fn mag_extra() -> String {
 
 /// The tree parameters of graphs/ferrofluid.yaml's magnetization that the
 /// bench takes (the rest of [`GRAPH`]'s magnetization is the graph's too).
-const GRAPH_TREE_PARAMS: [&str; 2] = ["theta", "m2l_theta"];
+const GRAPH_TREE_PARAMS: [&str; 3] = ["theta", "m2l_theta", "rebuild_distance"];
 
 /// Those of [`GRAPH_TREE_PARAMS`] that graphs/ferrofluid.yaml sets, as
 /// (name, value).
@@ -397,25 +397,25 @@ mod tests {
             .iter()
             .find(|n| n["id"] == "magnetization")
             .unwrap();
-        let (theta, m2l) = (
-            node["params"]["theta"].as_f64().unwrap(),
-            node["params"]["m2l_theta"].as_f64().unwrap(),
+        let value = |k: &str| node["params"][k].as_f64().unwrap();
+        let (theta, m2l, rebuild) = (
+            value("theta"),
+            value("m2l_theta"),
+            value("rebuild_distance"),
         );
-        assert_eq!(
-            mag_params(""),
-            format!(", theta: {theta}, m2l_theta: {m2l}")
-        );
+        let tail = format!("m2l_theta: {m2l}, rebuild_distance: {rebuild}");
+        assert_eq!(mag_params(""), format!(", theta: {theta}, {tail}"));
         assert_eq!(
             mag_params("inner_theta: 0.6"),
-            format!(", theta: {theta}, m2l_theta: {m2l}, inner_theta: 0.6")
+            format!(", theta: {theta}, {tail}, inner_theta: 0.6")
         );
         assert_eq!(
             mag_params("inner_theta: 0.6, theta: 0.22"),
-            format!(", m2l_theta: {m2l}, inner_theta: 0.6, theta: 0.22")
+            format!(", {tail}, inner_theta: 0.6, theta: 0.22")
         );
         assert_eq!(
             mag_params(" m2l_theta: 0.5,theta: 0.3"),
-            ",  m2l_theta: 0.5,theta: 0.3"
+            format!(", rebuild_distance: {rebuild},  m2l_theta: 0.5,theta: 0.3")
         );
     }
 }

@@ -203,7 +203,9 @@ impl Node for MagnetizationNode {
         // kept while particles move little (measured on recorded steps of the
         // coupled bench: reused over 5 steps, up to 0.76 spacings, the sum's
         // error is unchanged, at 0.96 it grows by a third; the bench's H error
-        // is the same with 0.5 and 0.75, which rebuilds every 4–5 steps).
+        // is the same with 0.5 and 0.75, which rebuilds every 4–6 steps, and
+        // 7 % larger at the end of a tree's life with 1.0, which rebuilds
+        // every 12–13: 2026-12-22).
         let rebuild_at = (p.f64("rebuild_distance") * volume.cbrt()) as f32;
         let method = method_from(p);
         let positions = &particles.positions;
@@ -371,7 +373,7 @@ pub fn param_specs() -> Vec<ParamSpec> {
         ParamSpec::float("m2l_theta", "", 0.6, "opening angle θ_L of the accurate tree's cell–cell (order-6) expansions: a cell is expanded about a target cell when the two radii add to less than θ_L d (default min(2.05 θ, 0.6)); larger takes work from the per-block quadrupoles: at θ 0.25, 0.6 instead of 0.51 takes 3 % off the coupled bench's magnetization (40,960 particles, H within 7.4–7.8e-4 of the direct solve once heaped, 6.7–8.2e-4 with 0.51), but on a regular lattice doubles the sum's error (2.1e-3 against 1.0e-3)").positive().max(0.9).optional().constant(),
         ParamSpec::int("leaf_size", "", 24, "most particles in an octree leaf (24: cheapest on a settled layer; leaves are summed directly or as one multipole)").min(1.0).max(4096.0),
         ParamSpec::float("inner_theta", "", 0.5, "opening angle of the cheaper tree that the solve's CG products use, only the residual at each Newton step using the accurate one (defect correction: the correction is off by that tree's error, ~2e-2 at 0.5, times its own small size; its cell–cell expansions are accepted up to θ_L = min(2.05 θ, 0.8)); at or below `theta`, every product uses the accurate tree").min(0.0).max(1.0).constant(),
-        ParamSpec::float("rebuild_distance", "", 0.75, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step").min(0.0).constant(),
+        ParamSpec::float("rebuild_distance", "", 0.75, "the tree and its interaction lists are kept across steps and rebuilt once a particle has moved this far from where it was at the build, as a multiple of V^(1/3); 0 rebuilds every step (coupled bench, 40,960 particles: 0.75 rebuilds every 6 steps, H within 6.9–7.8e-4 of the direct solve over a tree's life; 1.0 every 12–13 steps, within 7.2–8.3e-4, magnetization −6 %)").min(0.0).constant(),
         ParamSpec::float("tolerance", "", 1e-3, "relative residual ‖H0 − A M‖/‖H0‖ at which the solve stops (the tree's field error is 3–6e-4 at the default θ)").positive().max(0.5).constant(),
         ParamSpec::int("max_iterations", "", 200, "most field evaluations per step").min(1.0),
         ParamSpec::float("near_radius", "", 2.0, "radius R of the near field as a multiple of V^(1/3): the pairs closer than R (found when the trees are built, kept while they are) are summed at the new positions in each step's predicted warm start and make the CG preconditioner (`near_sweeps`); 0 = neither (extrapolated warm start, block Jacobi). At 2 (~26 pairs a particle) the coupled bench takes one CG product a step instead of two").min(0.0).max(4.0).constant(),

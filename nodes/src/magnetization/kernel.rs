@@ -136,15 +136,7 @@ pub fn dipole_field(x: glam::Vec3, p: glam::Vec3, m: glam::Vec3, h: f32) -> glam
 
 /// Adds to `acc` the field of sources `lo..hi` (near or far, smoothed within `h`).
 pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    match isa_wide() {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
-        Isa::Avx512 => unsafe { super::simd::p2p(t, acc, s, lo, hi, h) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
-        Isa::Avx2 => unsafe { super::simd::p2p_avx2(t, acc, s, lo, hi, h) },
-        _ => p2p_portable(t, acc, s, lo, hi, h),
-    }
+    p2p_loop::<true, false>(t, acc, s, lo, hi, h)
 }
 
 /// [`p2p`] for sources `lo..hi` that are all at least `h` (m) from every
@@ -152,15 +144,7 @@ pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h:
 /// (AVX2 and AVX-512; the portable loop is [`p2p`]). Far pairs get the same arithmetic from
 /// either, so which one the tree calls changes no result.
 pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    match isa_wide() {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
-        Isa::Avx512 => unsafe { super::simd::p2p_far(t, acc, s, lo, hi, h) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
-        Isa::Avx2 => unsafe { super::simd::p2p_far_avx2(t, acc, s, lo, hi, h) },
-        _ => p2p(t, acc, s, lo, hi, h),
-    }
+    p2p_loop::<false, false>(t, acc, s, lo, hi, h)
 }
 
 /// [`p2p_far`] for sources that were at least `h` from every target when
@@ -169,14 +153,28 @@ pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize
 /// AVX-512: the smoothed branch only for a source with such a pair in the
 /// 8 lanes or the block; the portable loop is [`p2p`]).
 pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
+    p2p_loop::<false, true>(t, acc, s, lo, hi, h)
+}
+
+/// The pair loop of the widest instruction set ([`isa_wide`]): `NEAR`
+/// smooths every pair within `h`, `CHECK` those that have come within it;
+/// the portable loop smooths every pair in all three cases.
+fn p2p_loop<const NEAR: bool, const CHECK: bool>(
+    t: &TargetBlock,
+    acc: &mut Acc,
+    s: &Sources,
+    lo: usize,
+    hi: usize,
+    h: f32,
+) {
     match isa_wide() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512F (`isa_wide` checked).
-        Isa::Avx512 => unsafe { super::simd::p2p_moved(t, acc, s, lo, hi, h) },
+        Isa::Avx512 => unsafe { super::simd::p2p_avx512::<NEAR, CHECK>(t, acc, s, lo, hi, h) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 and FMA (`isa_wide` checked).
-        Isa::Avx2 => unsafe { super::simd::p2p_moved_avx2(t, acc, s, lo, hi, h) },
-        _ => p2p(t, acc, s, lo, hi, h),
+        Isa::Avx2 => unsafe { super::simd::p2p_avx2::<NEAR, CHECK>(t, acc, s, lo, hi, h) },
+        _ => p2p_portable(t, acc, s, lo, hi, h),
     }
 }
 

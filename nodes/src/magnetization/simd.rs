@@ -42,7 +42,7 @@ fn twice_rsqrt_avx512(x: __m512) -> __m512 {
 
 /// AVX-512 [`super::kernel::p2p`] (`NEAR`), [`super::kernel::p2p_far`]
 /// (neither) and [`super::kernel::p2p_moved`] (`CHECK`): the arithmetic of
-/// [`p2p_avx2_impl`] on 16 lanes, with all of a block's targets (two
+/// [`p2p_avx2`] on 16 lanes, with all of a block's targets (two
 /// 16-lane groups) and sums in registers, so that each source is broadcast
 /// once per block instead of once per 8 targets: what AVX-512's 32
 /// registers buy even where its arithmetic runs at the AVX2 rate (AMD Zen
@@ -52,7 +52,7 @@ fn twice_rsqrt_avx512(x: __m512) -> __m512 {
 ///
 /// Call only where AVX-512F is available (the caller checks).
 #[target_feature(enable = "avx512f")]
-fn p2p_avx512_impl<const NEAR: bool, const CHECK: bool>(
+pub fn p2p_avx512<const NEAR: bool, const CHECK: bool>(
     t: &TargetBlock,
     acc: &mut Acc,
     s: &Sources,
@@ -147,31 +147,6 @@ fn p2p_avx512_impl<const NEAR: bool, const CHECK: bool>(
             );
         }
     }
-}
-
-/// AVX-512 [`super::kernel::p2p`] (see [`p2p_avx512_impl`]).
-///
-/// Call only where AVX-512F is available (the caller checks).
-#[target_feature(enable = "avx512f")]
-pub fn p2p(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx512_impl::<true, false>(t, acc, s, lo, hi, h)
-}
-
-/// AVX-512 [`super::kernel::p2p_far`]: every pair at least `h` apart.
-///
-/// Call only where AVX-512F is available (the caller checks).
-#[target_feature(enable = "avx512f")]
-pub fn p2p_far(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx512_impl::<false, false>(t, acc, s, lo, hi, h)
-}
-
-/// AVX-512 [`super::kernel::p2p_moved`]: every pair at least `h` apart
-/// when the tree was built, not necessarily now.
-///
-/// Call only where AVX-512F is available (the caller checks).
-#[target_feature(enable = "avx512f")]
-pub fn p2p_moved(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx512_impl::<false, true>(t, acc, s, lo, hi, h)
 }
 
 /// With z = 2/R from the twice-rsqrt steps, 1/R² = z²/4 and 1/R⁵ = z⁵/32:
@@ -318,7 +293,7 @@ fn twice_rsqrt_avx2(x: __m256) -> __m256 {
 ///
 /// Call only where AVX2 and FMA are available (the caller checks).
 #[target_feature(enable = "avx2,fma")]
-fn p2p_avx2_impl<const NEAR: bool, const CHECK: bool>(
+pub fn p2p_avx2<const NEAR: bool, const CHECK: bool>(
     t: &TargetBlock,
     acc: &mut Acc,
     s: &Sources,
@@ -392,31 +367,6 @@ fn p2p_avx2_impl<const NEAR: bool, const CHECK: bool>(
             _mm256_storeu_ps(acc.z.as_mut_ptr().add(8 * i), _mm256_fmadd_ps(f, az, oz));
         }
     }
-}
-
-/// AVX2+FMA [`super::kernel::p2p`] (see [`p2p_avx2_impl`]).
-///
-/// Call only where AVX2 and FMA are available (the caller checks).
-#[target_feature(enable = "avx2,fma")]
-pub fn p2p_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx2_impl::<true, false>(t, acc, s, lo, hi, h)
-}
-
-/// AVX2+FMA [`super::kernel::p2p_far`]: every pair at least `h` apart.
-///
-/// Call only where AVX2 and FMA are available (the caller checks).
-#[target_feature(enable = "avx2,fma")]
-pub fn p2p_far_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx2_impl::<false, false>(t, acc, s, lo, hi, h)
-}
-
-/// AVX2+FMA [`super::kernel::p2p_moved`]: every pair at least `h` apart
-/// when the tree was built, not necessarily now.
-///
-/// Call only where AVX2 and FMA are available (the caller checks).
-#[target_feature(enable = "avx2,fma")]
-pub fn p2p_moved_avx2(t: &TargetBlock, acc: &mut Acc, s: &Sources, lo: usize, hi: usize, h: f32) {
-    p2p_avx2_impl::<false, true>(t, acc, s, lo, hi, h)
 }
 
 /// AVX2+FMA [`super::kernel::m2p`]: [`m2p`] on 8 lanes, the same operations
@@ -614,9 +564,9 @@ mod tests {
         }
         // SAFETY (all three): the CPU has AVX2 and FMA (checked above).
         check_p2p_loops(
-            &|t, a, s, lo, hi, h| unsafe { p2p_avx2(t, a, s, lo, hi, h) },
-            &|t, a, s, lo, hi, h| unsafe { p2p_far_avx2(t, a, s, lo, hi, h) },
-            &|t, a, s, lo, hi, h| unsafe { p2p_moved_avx2(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx2::<true, false>(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx2::<false, false>(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx2::<false, true>(t, a, s, lo, hi, h) },
         );
     }
 
@@ -628,9 +578,9 @@ mod tests {
         }
         // SAFETY (all three): the CPU has AVX-512F (checked above).
         check_p2p_loops(
-            &|t, a, s, lo, hi, h| unsafe { p2p(t, a, s, lo, hi, h) },
-            &|t, a, s, lo, hi, h| unsafe { p2p_far(t, a, s, lo, hi, h) },
-            &|t, a, s, lo, hi, h| unsafe { p2p_moved(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx512::<true, false>(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx512::<false, false>(t, a, s, lo, hi, h) },
+            &|t, a, s, lo, hi, h| unsafe { p2p_avx512::<false, true>(t, a, s, lo, hi, h) },
         );
     }
 
@@ -837,8 +787,8 @@ mod tests {
             let (mut a, mut p) = (Acc::default(), Acc::default());
             // SAFETY: the CPU has AVX2 and FMA (checked above).
             unsafe {
-                p2p_avx2(&t, &mut a, &s, 0, 120, 1.5e-3);
-                p2p_far_avx2(&t, &mut a, &s, 120, 200, 1e-6);
+                p2p_avx2::<true, false>(&t, &mut a, &s, 0, 120, 1.5e-3);
+                p2p_avx2::<false, false>(&t, &mut a, &s, 120, 200, 1e-6);
                 m2p_avx2(&t, &mut a, &cells);
             }
             p2p_portable(&t, &mut p, &s, 0, 120, 1.5e-3);

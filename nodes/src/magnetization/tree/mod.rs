@@ -141,8 +141,9 @@ const Q_MIN: usize = 32;
 /// coupled bench, θ 0.25, so θ_L 0.6): multipoles per target 284 → 204, M2L
 /// per group 101 → 80, one evaluation −10 % (8 alternated pairs), error
 /// 2.52 → 2.63e-3; but on a lattice layer (64 × 64 × 10 at 1 mm) θ 0.22
-/// 3.2 → 6.8e-4 and θ 0.25 1.0 → 2.1e-3: the default stays 2.05, and the
-/// coupled graphs, which heap at once, set θ_L 0.6 (BENCHMARKS.md).
+/// 3.2 → 6.8e-4 and θ 0.25 1.0 → 2.1e-3: the default stays 2.05, and
+/// graphs/ferrofluid.yaml, whose layer heaps at once, sets θ_L 0.6
+/// (BENCHMARKS.md).
 const THETA_L_PER_THETA: f32 = 2.05;
 /// Largest M2L opening angle by default (beyond it the order-6 expansions
 /// lose accuracy quickly: θ = 0.5 on the lattice layer of 40,960 gives
